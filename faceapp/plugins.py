@@ -15,8 +15,8 @@ from typing import Any, Generic, Iterator, TypeVar
 
 import pluggy
 
-from . import PROJECT_NAME, hookspecs
-from .errors import DuplicateNameError, HeadFileError, UserError
+from faceapp import PROJECT_NAME, hookspecs
+from faceapp.util.errors import DuplicateNameError, HeadFileError, UserError
 
 T = TypeVar("T")
 
@@ -233,8 +233,8 @@ def build_registries(pm: pluggy.PluginManager | None = None,
 
 
 def _add_user_heads(reg: Registries) -> None:
-    from .head import load_head_file
-    from .paths import user_heads_dir
+    from faceapp.hardware.head import load_head_file
+    from faceapp.util.paths import user_heads_dir
 
     folder = user_heads_dir()
     if not folder.is_dir():

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from test_learn_data import write_synthetic_dataset
 
-from faceapp import analysis
+from faceapp.learn import correlation as analysis
 from faceapp.cli import main
-from faceapp.observation import AU_NAMES
+from faceapp.data.observation import AU_NAMES
 
 
 @pytest.fixture(scope="module")

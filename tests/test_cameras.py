@@ -5,9 +5,9 @@ import cv2
 import numpy as np
 import pytest
 
-from faceapp.errors import UserError
+from faceapp.util.errors import UserError
 from faceapp.plugins import build_registries, set_registries
-from faceapp.rig import camera_kind_for, open_camera
+from faceapp.hardware.rig import camera_kind_for, open_camera
 
 
 @pytest.fixture

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from faceapp.cli import main
-from faceapp.dataset import FEATURES_DIR, FRAMES_DIR, SAMPLES_FILE, format_sample_row, frame_name, \
+from faceapp.data.dataset import FEATURES_DIR, FRAMES_DIR, SAMPLES_FILE, format_sample_row, frame_name, \
     samples_header, write_meta
-from faceapp.featurefile import COLUMNS, read_features
+from faceapp.data.featurefile import COLUMNS, read_features
 from faceapp.plugins import registries
 
 BLANK_ROWS = (3, 9)
@@ -115,7 +115,7 @@ def test_extract_resumes_after_an_interruption(dataset, capsys):
 
 
 def test_extract_resume_after_the_neutral_frames_restarts_tracking(dataset, tmp_path):
-    from faceapp.extraction import extract_dataset
+    from faceapp.features.extraction import extract_dataset
 
     opts = {"neutral_frames": 3}
     extract_dataset(dataset, "dlib68", progress=False, options=opts)

@@ -57,7 +57,7 @@ def test_missing_port_exits_nonzero_with_message_and_no_traceback(capsys):
 
 
 def test_busy_port_exits_nonzero(pty, capsys):
-    from faceapp.transport import open_serial
+    from faceapp.hardware.transport import open_serial
 
     holder = open_serial(pty.url)
     try:

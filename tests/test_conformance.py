@@ -4,13 +4,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from faceapp.camera import Frame, FrameSourceKind
-from faceapp.extractor import Extractor, ExtractorKind
-from faceapp.head import Head, head_from_dict, parse_head
-from faceapp.observation import AU_NAMES, Observation
+from faceapp.hardware.camera import Frame, FrameSourceKind
+from faceapp.features.extractor import Extractor, ExtractorKind
+from faceapp.hardware.head import Head, head_from_dict, parse_head
+from faceapp.data.observation import AU_NAMES, Observation
 from faceapp.plugins import build_registries
-from faceapp.regressor import RegressorKind
-from faceapp.transport import Transport, TransportKind
+from faceapp.learn.regressor import RegressorKind
+from faceapp.hardware.transport import Transport, TransportKind
 
 REG = build_registries()
 

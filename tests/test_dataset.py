@@ -6,13 +6,13 @@ import json
 import numpy as np
 import pytest
 
-from faceapp.clock import VirtualClock
-from faceapp.dataset import Dataset, format_value
-from faceapp.errors import UserError
+from faceapp.util.clock import VirtualClock
+from faceapp.data.dataset import Dataset, format_value
+from faceapp.util.errors import UserError
 from faceapp.plugins import build_registries
-from faceapp.recorder import Recording, RecordSettings
-from faceapp.schedule import ScheduleParams, make_schedule
-from faceapp.transport import NullTransport
+from faceapp.data.recorder import Recording, RecordSettings
+from faceapp.data.schedule import ScheduleParams, make_schedule
+from faceapp.hardware.transport import NullTransport
 
 from test_record import PoseCamera
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 import faceapp_head_sim
-from faceapp.camera import Frame
-from faceapp.errors import UserError
-from faceapp.facemodel import camera_matrix, inter_ocular
-from faceapp.observation import AU_NAMES
+from faceapp.hardware.camera import Frame
+from faceapp.util.errors import UserError
+from faceapp.features.facemodel import camera_matrix, inter_ocular
+from faceapp.data.observation import AU_NAMES
 from faceapp.plugins import registries
 from faceapp_dlib.extractor import Dlib68Extractor
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from faceapp.observation import AU_NAMES
+from faceapp.data.observation import AU_NAMES
 from faceapp.plugins import registries
 from faceapp_dlib.accuracy import measure, random_poses
 

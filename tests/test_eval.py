@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from test_learn_data import write_synthetic_dataset
 
-from faceapp import evaluation
+from faceapp.learn import evaluation
 from faceapp.cli import cmd_learn, main
 
 

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from faceapp.errors import UserError
-from faceapp.featurefile import (AU_COLUMNS, COLUMNS, FeatureAppender, FeatureTable, describe_columns,
+from faceapp.util.errors import UserError
+from faceapp.data.featurefile import (AU_COLUMNS, COLUMNS, FeatureAppender, FeatureTable, describe_columns,
                                  parse_features, read_features, write_features)
-from faceapp.observation import AU_NAMES, Observation
+from faceapp.data.observation import AU_NAMES, Observation
 
 DATA = Path(__file__).parent / "data" / "features"
 

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 from scipy.spatial.distance import pdist
 
-from faceapp import features as F
-from faceapp.errors import UserError
-from faceapp.facemodel import MODEL_MM, euler_to_matrix
-from faceapp.featurefile import FeatureTable, parse_features, read_features
-from faceapp.observation import Observation
+from faceapp.features import kinds as F
+from faceapp.util.errors import UserError
+from faceapp.features.facemodel import MODEL_MM, euler_to_matrix
+from faceapp.data.featurefile import FeatureTable, parse_features, read_features
+from faceapp.data.observation import Observation
 
 
 def _posed(rng: np.random.Generator, shape: np.ndarray | None = None) -> tuple[Observation, np.ndarray]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from faceapp.facemodel import (INTER_OCULAR_MM, MIRROR, MODEL_MM, camera_matrix, euler_to_matrix,
+from faceapp.features.facemodel import (INTER_OCULAR_MM, MIRROR, MODEL_MM, camera_matrix, euler_to_matrix,
                                inter_ocular, matrix_to_euler)
 
 

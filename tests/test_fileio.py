@@ -6,7 +6,7 @@ import stat
 
 import pytest
 
-from faceapp.fileio import atomic_write
+from faceapp.util.files import atomic_write
 
 
 def test_replaces_whole_or_not_at_all(tmp_path):

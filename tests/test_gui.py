@@ -20,8 +20,8 @@ from PySide6.QtCore import Qt, QTimer  # noqa: E402
 from faceapp.gui.app import pick_head  # noqa: E402
 from faceapp.gui.main_window import MainWindow  # noqa: E402
 from faceapp.plugins import registries  # noqa: E402
-from faceapp.poses import PoseLibrary  # noqa: E402
-from faceapp.settings import Settings  # noqa: E402
+from faceapp.hardware.poses import PoseLibrary  # noqa: E402
+from faceapp.util.settings import Settings  # noqa: E402
 
 
 def make_window(qtbot, head_name: str = "alab-android", kind: str = "null", connect: bool = True) -> MainWindow:
@@ -304,7 +304,7 @@ neutral = 0.25
 
 
 def test_fractional_ranges_get_fine_sliders(qtbot, tmp_path):
-    from faceapp.head import load_head_file
+    from faceapp.hardware.head import load_head_file
 
     path = tmp_path / "float.toml"
     path.write_text(FLOAT_HEAD, encoding="utf-8")

@@ -17,12 +17,12 @@ pytest.importorskip("pytestqt")
 
 from PySide6.QtCore import QTimer  # noqa: E402
 
-from faceapp.camera import Frame, FrameSource, FrameSourceKind  # noqa: E402
-from faceapp.extractor import Extractor, ExtractorKind  # noqa: E402
+from faceapp.hardware.camera import Frame, FrameSource, FrameSourceKind  # noqa: E402
+from faceapp.features.extractor import Extractor, ExtractorKind  # noqa: E402
 from faceapp.gui.camera_panel import CameraChoice  # noqa: E402
 from faceapp.gui.main_window import MainWindow  # noqa: E402
 from faceapp.gui.overlay_geometry import CONTOURS, contour_polyline, pose_axes  # noqa: E402
-from faceapp.observation import Observation  # noqa: E402
+from faceapp.data.observation import Observation  # noqa: E402
 from faceapp.plugins import registries  # noqa: E402
 
 

@@ -5,7 +5,7 @@ import json
 import sys
 
 from faceapp.cli import main
-from faceapp.settings import Settings, default_path
+from faceapp.util.settings import Settings, default_path
 
 
 def test_settings_round_trip_with_dotted_keys():

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from faceapp.cli import main
-from faceapp.errors import HeadFileError
-from faceapp.head import head_from_dict, load_head_file, parse_head
+from faceapp.util.errors import HeadFileError
+from faceapp.hardware.head import head_from_dict, load_head_file, parse_head
 from faceapp.plugins import build_registries
 
 GOOD = """

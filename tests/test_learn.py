@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from test_learn_data import random_hold_truth, write_synthetic_dataset
 
-from faceapp import features as feat
-from faceapp import learning
-from faceapp.errors import UserError
-from faceapp.featurefile import read_features
+from faceapp.features import kinds as feat
+from faceapp.learn import training as learning
+from faceapp.util.errors import UserError
+from faceapp.data.featurefile import read_features
 from faceapp.plugins import registries
 
 

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from faceapp import __version__
-from faceapp.head import Head, head_resource
-from faceapp.observation import AU_NAMES
+from faceapp.hardware.head import Head, head_resource
+from faceapp.data.observation import AU_NAMES
 
 REGIONS = {  # landmark indices (iBUG 68) each learned actuator moves
     "upper_eyelid_down": list(range(37, 39)) + list(range(43, 45)),

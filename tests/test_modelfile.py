@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 from test_learn_data import write_synthetic_dataset
 
-from faceapp import learning
+from faceapp.learn import training as learning
 from faceapp.cli import main
-from faceapp.errors import UserError
-from faceapp.modelfile import MANIFEST, PIPELINE, load_model, read_manifest, save_model
+from faceapp.util.errors import UserError
+from faceapp.learn.modelfile import MANIFEST, PIPELINE, load_model, read_manifest, save_model
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +48,7 @@ def test_train_writes_a_model_that_a_new_process_loads_identically(dataset, feat
     here = load_model(out).predict(np.load(x_path))
     code = (
         "import sys, numpy as np\n"
-        "from faceapp.modelfile import load_model\n"
+        "from faceapp.learn.modelfile import load_model\n"
         "m = load_model(sys.argv[1])\n"
         "np.save(sys.argv[3], m.predict(np.load(sys.argv[2])))\n")
     res_path = tmp_path / "pred.npy"
@@ -196,7 +196,7 @@ def test_appearance_model_keeps_what_a_live_frame_needs(dataset, tmp_path):
     landmarks (as live use would) give the prediction the training features give."""
     import cv2
 
-    from faceapp.dataset import Dataset
+    from faceapp.data.dataset import Dataset
 
     out = tmp_path / "app.faceapp"
     assert main(["train", str(dataset), "--features", "appearance", "--model", "ridge", "--out", str(out)]) == 0
@@ -221,7 +221,7 @@ def test_appearance_model_keeps_what_a_live_frame_needs(dataset, tmp_path):
 def test_model_builds_its_own_input_from_an_observation(dataset, tmp_path):
     """Live use: an Observation in, clamped actuator values out, with the AUs the model left out
     left out again (the model has 16 AU inputs, an observation 17)."""
-    from faceapp.dataset import Dataset
+    from faceapp.data.dataset import Dataset
 
     out = tmp_path / "aus.faceapp"
     assert main(["train", str(dataset), "--features", "aus", "--model", "ridge", "--out", str(out)]) == 0
@@ -236,7 +236,7 @@ def test_model_builds_its_own_input_from_an_observation(dataset, tmp_path):
     values = m.actuator_values(obs[0])
     assert list(values) == m.actuators and all(0 <= v <= 255 for v in values.values())
     assert values == pytest.approx(dict(zip(m.actuators, np.clip(m.predict(m.features(obs[0])), 0, 255))))
-    from faceapp.observation import Observation
+    from faceapp.data.observation import Observation
 
     assert m.actuator_values(Observation.failed()) is None
     app = tmp_path / "app.faceapp"

@@ -19,12 +19,12 @@ import cv2
 import numpy as np
 import pytest
 
-from faceapp.camera import Frame
+from faceapp.hardware.camera import Frame
 from faceapp.cli import main
-from faceapp.dataset import FRAMES_DIR, SAMPLES_FILE, format_sample_row, frame_name, samples_header, write_meta
-from faceapp.errors import UserError
-from faceapp.featurefile import read_features
-from faceapp.observation import AU_NAMES
+from faceapp.data.dataset import FRAMES_DIR, SAMPLES_FILE, format_sample_row, frame_name, samples_header, write_meta
+from faceapp.util.errors import UserError
+from faceapp.data.featurefile import read_features
+from faceapp.data.observation import AU_NAMES
 from faceapp.plugins import registries
 from faceapp_openface import runner
 

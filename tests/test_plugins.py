@@ -10,10 +10,11 @@ from pathlib import Path
 import pytest
 
 import faceapp
-from faceapp import paths, plugins
+from faceapp import plugins
+from faceapp.util import paths
 from faceapp.cli import main
-from faceapp.errors import DuplicateNameError, UserError
-from faceapp.head import parse_head
+from faceapp.util.errors import DuplicateNameError, UserError
+from faceapp.hardware.head import parse_head
 
 HEAD_TOML = """
 [head]
@@ -44,7 +45,7 @@ def make_distribution(root: Path, dist: str, module: str, body: str) -> None:
 def head_plugin(name: str) -> str:
     return f'''
         import faceapp
-        from faceapp.head import parse_head
+        from faceapp.hardware.head import parse_head
         TOML = {HEAD_TOML.format(name=name)!r}
 
         @faceapp.hookimpl

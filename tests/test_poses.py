@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from faceapp.cli import main
-from faceapp.errors import UserError
+from faceapp.util.errors import UserError
 from faceapp.plugins import build_registries
-from faceapp.poses import PoseLibrary, default_path
+from faceapp.hardware.poses import PoseLibrary, default_path
 
 
 @pytest.fixture

@@ -10,16 +10,16 @@ import cv2
 import numpy as np
 import pytest
 
-from faceapp.camera import Frame, FrameSource
-from faceapp.clock import VirtualClock
-from faceapp.dataset import Dataset
-from faceapp.errors import UserError
-from faceapp.featurefile import read_features
-from faceapp.observation import Observation
+from faceapp.hardware.camera import Frame, FrameSource
+from faceapp.util.clock import VirtualClock
+from faceapp.data.dataset import Dataset
+from faceapp.util.errors import UserError
+from faceapp.data.featurefile import read_features
+from faceapp.data.observation import Observation
 from faceapp.plugins import build_registries
-from faceapp.recorder import Recording, RecordSettings
-from faceapp.schedule import ScheduleParams, make_schedule
-from faceapp.transport import NullTransport
+from faceapp.data.recorder import Recording, RecordSettings
+from faceapp.data.schedule import ScheduleParams, make_schedule
+from faceapp.hardware.transport import NullTransport
 
 BAND = 16  # pixels per actuator band
 
@@ -305,8 +305,8 @@ def test_one_writer_per_dataset(head, tmp_path):
 def test_truth_rows_are_exactly_what_featurefile_writes():
     import dataclasses
 
-    from faceapp.featurefile import FeatureTable, format_rows
-    from faceapp.recorder import round_truth, truth_line
+    from faceapp.data.featurefile import FeatureTable, format_rows
+    from faceapp.data.recorder import round_truth, truth_line
 
     rng = np.random.default_rng(4)
     ok = Observation(success=True, confidence=0.93, landmarks_2d=rng.normal(300, 50, (68, 2)),

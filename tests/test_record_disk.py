@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 import pytest
 
-from faceapp.dataset import Dataset
+from faceapp.data.dataset import Dataset
 
 FACEAPP = [sys.executable, "-m", "faceapp"]
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import io
 
-from faceapp.progress import Progress, format_duration
+from faceapp.util.progress import Progress, format_duration
 
 
 class Tty(io.StringIO):

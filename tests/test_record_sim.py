@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from faceapp.dataset import Dataset
-from faceapp.featurefile import read_features
+from faceapp.data.dataset import Dataset
+from faceapp.data.featurefile import read_features
 from faceapp.plugins import build_registries
-from faceapp.recorder import Recording, RecordSettings
-from faceapp.rig import open_camera, open_transport
-from faceapp.schedule import ScheduleParams, make_schedule
+from faceapp.data.recorder import Recording, RecordSettings
+from faceapp.hardware.rig import open_camera, open_transport
+from faceapp.data.schedule import ScheduleParams, make_schedule
 
 FACEAPP = [sys.executable, "-m", "faceapp"]
 pytestmark = pytest.mark.slow  # about 4,000 rendered frames in all

@@ -4,10 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from faceapp.errors import UserError
-from faceapp.head import parse_head
+from faceapp.util.errors import UserError
+from faceapp.hardware.head import parse_head
 from faceapp.plugins import build_registries
-from faceapp.schedule import ScheduleParams, estimate_seconds, make_schedule, neutral_counts
+from faceapp.data.schedule import ScheduleParams, estimate_seconds, make_schedule, neutral_counts
 
 
 @pytest.fixture(scope="module")

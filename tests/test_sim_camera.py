@@ -4,12 +4,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from faceapp.camera import Frame
-from faceapp.clock import VirtualClock
-from faceapp.errors import UserError
-from faceapp.observation import Observation
+from faceapp.hardware.camera import Frame
+from faceapp.util.clock import VirtualClock
+from faceapp.util.errors import UserError
+from faceapp.data.observation import Observation
 from faceapp.plugins import registries
-from faceapp.rig import open_camera, open_transport
+from faceapp.hardware.rig import open_camera, open_transport
 from faceapp_head_sim.camera import SimCamera, parse_spec
 from faceapp_head_sim.face import load_face
 from faceapp_head_sim.transport import open_sim

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from faceapp.clock import VirtualClock
+from faceapp.util.clock import VirtualClock
 from faceapp.plugins import registries
 from faceapp_head_sim.params import CHANNELS
 from faceapp_head_sim.physics import ActuatorBank
@@ -137,7 +137,7 @@ def test_couplings_reported_for_the_real_head(head):
 
 
 def test_unknown_actuators_move_nothing(head):
-    from faceapp.head import parse_head
+    from faceapp.hardware.head import parse_head
 
     other = parse_head("""
 [head]

@@ -4,13 +4,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from faceapp.camera import Frame, FrameSource
-from faceapp.clock import RealClock, VirtualClock
-from faceapp.errors import TransportError
-from faceapp.extractor import Extractor
+from faceapp.hardware.camera import Frame, FrameSource
+from faceapp.util.clock import RealClock, VirtualClock
+from faceapp.util.errors import TransportError
+from faceapp.features.extractor import Extractor
 from faceapp.plugins import registries
-from faceapp.rig import DEFAULT_HEAD, default_camera, open_camera, open_transport
-from faceapp.transport import Transport
+from faceapp.hardware.rig import DEFAULT_HEAD, default_camera, open_camera, open_transport
+from faceapp.hardware.transport import Transport
 from faceapp_head_sim.world import SimWorld
 
 

@@ -8,10 +8,10 @@ import os
 import numpy as np
 import pytest
 
-from faceapp.clock import VirtualClock
-from faceapp.errors import TransportError
-from faceapp.head import parse_head
-from faceapp.transport import NullTransport, Transport, open_serial, serial_settings, write_all
+from faceapp.util.clock import VirtualClock
+from faceapp.util.errors import TransportError
+from faceapp.hardware.head import parse_head
+from faceapp.hardware.transport import NullTransport, Transport, open_serial, serial_settings, write_all
 
 HEAD = """
 [head]

@@ -13,8 +13,8 @@ import pytest
 
 
 from faceapp.cli import main
-from faceapp.errors import HeadFileError, TransportError
-from faceapp.head import Head, head_from_dict, head_resource, parse_head
+from faceapp.util.errors import HeadFileError, TransportError
+from faceapp.hardware.head import Head, head_from_dict, head_resource, parse_head
 from faceapp_transports.frame import FRAME_KIND, FrameLayout, checksum_byte
 
 VALUES = [17 * i + 3 for i in range(14)]           # 03 14 25 ... e0, one per alab actuator

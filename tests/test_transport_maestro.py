@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 
-from faceapp.clock import VirtualClock
-from faceapp.errors import HeadFileError, TransportError
-from faceapp.head import head_resource, parse_head
+from faceapp.util.clock import VirtualClock
+from faceapp.util.errors import HeadFileError, TransportError
+from faceapp.hardware.head import head_resource, parse_head
 from faceapp_transports.maestro import MAESTRO_KIND, MaestroLayout
 
 

@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from . import median_ms
+from faceapp.bench import median_ms
 
 
 def _video(n: int, seed: int = 0) -> list:
@@ -57,9 +57,9 @@ def _ms(fn, frame) -> float:
 
 
 def run(quick: bool = False) -> list[dict]:
-    from faceapp.camera import Frame
-    from faceapp.features import build
-    from faceapp.featurefile import FeatureTable
+    from faceapp.hardware.camera import Frame
+    from faceapp.features.kinds import build
+    from faceapp.data.featurefile import FeatureTable
     from faceapp_dlib.accuracy import measure
     from faceapp_dlib.extractor import Dlib68Extractor, models, to_gray
 

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 
 def run(quick: bool = False) -> list[dict]:
-    from ..plugins import registries
-    from ..rig import DEFAULT_HEAD
+    from faceapp.plugins import registries
+    from faceapp.hardware.rig import DEFAULT_HEAD
 
     reg = registries()
     if DEFAULT_HEAD not in reg.heads or "sim" not in reg.frame_sources:
         return []
-    from ..gui.measure import measure_view_fps
+    from faceapp.gui.measure import measure_view_fps
 
     rows = []
     seconds = 2.0 if quick else 5.0

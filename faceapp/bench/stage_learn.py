@@ -16,14 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from . import median_ms
+from faceapp.bench import median_ms
 
 
 def synthetic_training_data(n: int = 500, seed: int = 0) -> dict:
     """Hold-averaged training data of the three kinds for the simulated head's layout."""
-    from .. import features as feat
-    from ..head import head_resource
-    from ..learning import TrainingData
+    from faceapp.features import kinds as feat
+    from faceapp.hardware.head import head_resource
+    from faceapp.learn.training import TrainingData
 
     head = head_resource("faceapp_head_alab", "head.toml")
     names = head.learned_names
@@ -47,7 +47,7 @@ def _appearance_row(quick: bool) -> dict:
     """Decode a 640x480 JPEG at half size and cut the aligned appearance crop (per frame)."""
     import cv2
 
-    from ..learning import APPEARANCE_ANCHORS, AppearanceSpec, appearance_vector
+    from faceapp.learn.training import APPEARANCE_ANCHORS, AppearanceSpec, appearance_vector
 
     rng = np.random.default_rng(1)
     img = cv2.GaussianBlur(rng.integers(0, 256, (480, 640, 3), dtype=np.uint8), (0, 0), 3)
@@ -65,9 +65,9 @@ def _appearance_row(quick: bool) -> dict:
 
 
 def run(quick: bool = False) -> list[dict]:
-    from .. import evaluation
-    from ..learning import fit_model
-    from ..modelfile import load_model, save_model
+    from faceapp.learn import evaluation
+    from faceapp.learn.training import fit_model
+    from faceapp.learn.modelfile import load_model, save_model
 
     data = synthetic_training_data(500)
     rows: list[dict] = []

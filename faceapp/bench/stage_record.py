@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import median_ms
+from faceapp.bench import median_ms
 
 STAGE = "record"
 FRAMES_500 = 18000
@@ -37,9 +37,9 @@ FRAMES_500 = 18000
 
 def _sim_rig(spec: str = "sim"):
     """(head, transport, camera) of the simulated head, or None when it is not installed."""
-    from ..errors import UserError
-    from ..plugins import registries
-    from ..rig import open_camera, open_transport
+    from faceapp.util.errors import UserError
+    from faceapp.plugins import registries
+    from faceapp.hardware.rig import open_camera, open_transport
 
     reg = registries()
     if "simulated" not in reg.heads:
@@ -101,10 +101,10 @@ def _folder_split(out: Path) -> dict[str, int]:
 
 
 def run(quick: bool = False) -> list[dict]:
-    from ..clock import VirtualClock
-    from ..recorder import Recording, RecordSettings, encode_image, truth_line
-    from ..schedule import ScheduleParams
-    from ..transport import NullTransport
+    from faceapp.util.clock import VirtualClock
+    from faceapp.data.recorder import Recording, RecordSettings, encode_image, truth_line
+    from faceapp.data.schedule import ScheduleParams
+    from faceapp.hardware.transport import NullTransport
 
     runs = 10 if quick else 40
     rows: list[dict] = []

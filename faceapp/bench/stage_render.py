@@ -21,13 +21,13 @@ import tracemalloc
 
 import numpy as np
 
-from . import median_ms
+from faceapp.bench import median_ms
 
 STAGE = "render"
 
 
 def _rig():
-    from ..plugins import registries
+    from faceapp.plugins import registries
 
     reg = registries()
     if "simulated" not in reg.heads or "sim" not in reg.transports:

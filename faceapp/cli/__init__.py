@@ -1,7 +1,7 @@
 """The ``faceapp`` command line.
 
 Each module in this package named ``cmd_*.py`` contributes subcommands through ``register(sub)``,
-so adding a command means adding a module.  User errors (:class:`~faceapp.errors.UserError`) are
+so adding a command means adding a module.  User errors (:class:`~faceapp.util.errors.UserError`) are
 printed as one message and exit non-zero; there is never a traceback for bad input.
 """
 from __future__ import annotations
@@ -12,8 +12,8 @@ import pkgutil
 import sys
 from typing import Sequence
 
-from .. import __version__
-from ..errors import UserError
+from faceapp import __version__
+from faceapp.util.errors import UserError
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -5,9 +5,9 @@ import argparse
 import importlib
 import pkgutil
 
-from .. import bench
-from ..errors import UserError
-from .common import print_json
+from faceapp import bench
+from faceapp.util.errors import UserError
+from faceapp.cli.common import print_json
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import cv2
 
-from ..errors import UserError
-from ..fileio import atomic_write, check_out_file
-from ..poses import PoseLibrary
-from ..rig import default_camera, open_camera, open_transport
-from .common import add_head_options, clamp_report, head_from_args, load, parse_values, print_json
+from faceapp.util.errors import UserError
+from faceapp.util.files import atomic_write, check_out_file
+from faceapp.hardware.poses import PoseLibrary
+from faceapp.hardware.rig import default_camera, open_camera, open_transport
+from faceapp.cli.common import add_head_options, clamp_report, head_from_args, load, parse_values, print_json
 
 FORMATS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
 

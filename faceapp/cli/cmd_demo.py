@@ -21,10 +21,10 @@ import sys
 import time
 from pathlib import Path
 
-from ..errors import UserError
-from ..progress import format_duration
-from . import cmd_learn
-from .common import load, print_json
+from faceapp.util.errors import UserError
+from faceapp.util.progress import format_duration
+from faceapp.cli import cmd_learn
+from faceapp.cli.common import load, print_json
 
 DEFAULT_OUT = "faceapp-demo"
 DEFAULT_RANDOM_FRAMES = 500
@@ -93,9 +93,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace):
     """The four steps; an exit code if one failed, else ``(evaluation, report paths, timings, total)``."""
-    from ..cli import main as cli_main
-    from ..dataset import Dataset
-    from ..learning import MIN_HOLDS
+    from faceapp.cli import main as cli_main
+    from faceapp.data.dataset import Dataset
+    from faceapp.learn.training import MIN_HOLDS
 
     if args.random_frames < MIN_HOLDS:
         raise UserError(f"--random-frames must be at least {MIN_HOLDS} to train and test nine actuators, "

@@ -10,15 +10,15 @@ from typing import Any, Sequence
 import cv2
 import numpy as np
 
-from ..camera import Frame
-from ..dataset import Dataset
-from ..errors import UserError
-from ..extraction import extract_dataset, extractor_kind
-from ..fileio import check_out_file
-from ..featurefile import GROUP_LABELS, GROUPS, FeatureTable, read_features, write_features
-from ..observation import Observation
-from ..progress import Progress
-from .common import load, print_json
+from faceapp.hardware.camera import Frame
+from faceapp.data.dataset import Dataset
+from faceapp.util.errors import UserError
+from faceapp.features.extraction import extract_dataset, extractor_kind
+from faceapp.util.files import check_out_file
+from faceapp.data.featurefile import GROUP_LABELS, GROUPS, FeatureTable, read_features, write_features
+from faceapp.data.observation import Observation
+from faceapp.util.progress import Progress
+from faceapp.cli.common import load, print_json
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm"}
 DEFAULT_EXTRACTOR = "dlib68"

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import add_head_options, load
+from faceapp.cli.common import add_head_options, load
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..gui.app import run as run_gui
+    from faceapp.gui.app import run as run_gui
 
     return run_gui(load(), head_name=args.head, head_file=args.head_file, screenshot=args.screenshot,
                    timeout=args.timeout, camera=args.camera, extractor=args.extractor)

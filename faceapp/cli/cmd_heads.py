@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import argparse
 
-from ..errors import HeadFileError
-from ..head import Head, load_head_file
-from .common import load, print_json
+from faceapp.util.errors import HeadFileError
+from faceapp.hardware.head import Head, load_head_file
+from faceapp.cli.common import load, print_json
 
 
 def register(sub: argparse._SubParsersAction) -> None:

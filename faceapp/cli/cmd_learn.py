@@ -7,8 +7,8 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-from ..errors import UserError
-from .common import load, print_json
+from faceapp.util.errors import UserError
+from faceapp.cli.common import load, print_json
 
 FEATURE_CHOICES = ("aus", "landmarks", "distances", "appearance")
 
@@ -67,7 +67,7 @@ def _common_options(p: argparse.ArgumentParser, split: bool = True) -> None:
 
 def _step_progress(total: int, label: str, enabled: bool = True) -> tuple[Callable[[str], None], Any]:
     """A ``step(name)`` callback that advances a terminal progress line, and the progress object."""
-    from ..progress import Progress
+    from faceapp.util.progress import Progress
 
     prog = Progress(total=total, label=label, unit="fits", interval=0.0, enabled=enabled)
     count = [0]
@@ -96,7 +96,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
 def evaluate_to_folder(dataset: str, out: str | None, extractor: str | None = None, seed: int = 0,
                        test_fraction: float = 0.2, analysis_png: str | None = None):
     """Evaluate a dataset with a progress line on stderr and write the report; ``(Evaluation, paths)``."""
-    from .. import evaluation
+    from faceapp.learn import evaluation
 
     t0 = time.perf_counter()
     print(f"reading features of {dataset} ...", file=sys.stderr, flush=True)
@@ -114,7 +114,7 @@ def evaluate_to_folder(dataset: str, out: str | None, extractor: str | None = No
 
 
 def evaluation_output(ev: Any, paths: dict[str, Path]) -> None:
-    from .. import evaluation
+    from faceapp.learn import evaluation
 
     print()
     print("\n".join(evaluation.table_lines(ev)))
@@ -129,7 +129,7 @@ def evaluation_output(ev: Any, paths: dict[str, Path]) -> None:
 # -- analyze -------------------------------------------------------------------------------------------------
 
 def run_analyze(args: argparse.Namespace) -> int:
-    from .. import analysis
+    from faceapp.learn import correlation as analysis
 
     kw = {}
     for name in ("uncorrelated_r", "entangled_r"):
@@ -152,8 +152,8 @@ def run_analyze(args: argparse.Namespace) -> int:
 # -- train ---------------------------------------------------------------------------------------------------
 
 def run_train(args: argparse.Namespace) -> int:
-    from ..learning import train_model
-    from ..modelfile import check_model_out, save_model
+    from faceapp.learn.training import train_model
+    from faceapp.learn.modelfile import check_model_out, save_model
 
     out = check_model_out(args.out, overwrite=args.force)  # before the (long) fit, not after it
     reg = load()

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import argparse
 
-from ..plugins import KINDS
-from .common import load, print_json
+from faceapp.plugins import KINDS
+from faceapp.cli.common import load, print_json
 
 
 def register(sub: argparse._SubParsersAction) -> None:

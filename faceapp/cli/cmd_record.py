@@ -13,14 +13,14 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from ..dataset import META_FILE, read_meta
-from ..errors import UserError
-from ..head import Head, head_from_dict
-from ..progress import Progress, format_duration
-from ..recorder import Recording, RecordSettings, check_new_folder
-from ..rig import default_camera, open_camera, open_transport
-from ..schedule import ScheduleParams
-from .common import add_head_options, head_from_args, load, print_json
+from faceapp.data.dataset import META_FILE, read_meta
+from faceapp.util.errors import UserError
+from faceapp.hardware.head import Head, head_from_dict
+from faceapp.util.progress import Progress, format_duration
+from faceapp.data.recorder import Recording, RecordSettings, check_new_folder
+from faceapp.hardware.rig import default_camera, open_camera, open_transport
+from faceapp.data.schedule import ScheduleParams
+from faceapp.cli.common import add_head_options, head_from_args, load, print_json
 
 # Protocol options: argparse default None so that --resume can tell "given" from "not given";
 # the defaults are ScheduleParams' own.

@@ -4,9 +4,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..poses import PoseLibrary
-from ..rig import open_transport
-from .common import add_head_options, clamp_report, head_from_args, load, parse_values, print_json
+from faceapp.hardware.poses import PoseLibrary
+from faceapp.hardware.rig import open_transport
+from faceapp.cli.common import add_head_options, clamp_report, head_from_args, load, parse_values, print_json
 
 
 def register(sub: argparse._SubParsersAction) -> None:

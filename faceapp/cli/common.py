@@ -8,11 +8,11 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import UserError
-from ..fileio import json_default
-from ..head import Head
-from ..plugins import Registries, registries
-from ..rig import resolve_head
+from faceapp.util.errors import UserError
+from faceapp.util.files import json_default
+from faceapp.hardware.head import Head
+from faceapp.plugins import Registries, registries
+from faceapp.hardware.rig import resolve_head
 
 _reported_for: int | None = None
 

@@ -13,8 +13,8 @@ from PySide6.QtWidgets import (QDoubleSpinBox, QFrame, QGridLayout, QGroupBox, Q
                                QPushButton, QScrollArea, QSlider, QStyle, QStyleOptionSlider,
                                QVBoxLayout, QWidget)
 
-from ..head import Actuator, Head
-from .session import Session
+from faceapp.hardware.head import Actuator, Head
+from faceapp.gui.session import Session
 
 NEUTRAL_MARK = QColor(255, 150, 40)
 

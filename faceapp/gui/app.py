@@ -12,11 +12,11 @@ import os
 import sys
 from pathlib import Path
 
-from ..errors import UserError
-from ..head import Head
-from ..plugins import Registries
-from ..rig import DEFAULT_HEAD, camera_kind_for, resolve_head
-from ..settings import Settings
+from faceapp.util.errors import UserError
+from faceapp.hardware.head import Head
+from faceapp.plugins import Registries
+from faceapp.hardware.rig import DEFAULT_HEAD, camera_kind_for, resolve_head
+from faceapp.util.settings import Settings
 
 SCREENSHOT_TIMEOUT_S = 60.0
 SCREENSHOT_SETTLE_MS = 1500
@@ -36,7 +36,7 @@ def offscreen_without_display() -> None:
 def pick_head(reg: Registries, settings: Settings, name: str | None, head_file: str | None) -> tuple[Head, str]:
     """The head to open and a note for the operator: the one asked for, else the last one used,
     else the simulated head, else the first registered head."""
-    from .main_window import head_from_settings
+    from faceapp.gui.main_window import head_from_settings
 
     if name or head_file:
         return resolve_head(name, head_file, reg=reg), ""
@@ -90,11 +90,11 @@ def run(reg: Registries, head_name: str | None = None, head_file: str | None = N
     head, note = pick_head(reg, settings, head_name, head_file)
 
     app = application()
-    from .main_window import MainWindow
+    from faceapp.gui.main_window import MainWindow
 
     window = MainWindow(head, reg, settings, remember=screenshot is None)
     if camera is not None or extractor is not None:
-        from .camera_panel import CameraChoice
+        from faceapp.gui.camera_panel import CameraChoice
 
         current = window.camera.choice()
         choice = CameraChoice.from_spec(camera, current.extractor) if camera is not None else current

@@ -15,13 +15,13 @@ from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QHBoxLayout, QLabel, QLineEdit,
                                QPushButton, QSizePolicy, QSpinBox, QStackedWidget, QVBoxLayout, QWidget)
 
-from ..camera import FrameSource
-from ..head import Head
-from ..rig import open_camera
-from ..transport import Transport
-from .camera_view import OVERLAY_LABELS, OVERLAYS, CameraView
-from .camera_worker import CameraRequest, CameraWorker
-from .session import Session
+from faceapp.hardware.camera import FrameSource
+from faceapp.hardware.head import Head
+from faceapp.hardware.rig import open_camera
+from faceapp.hardware.transport import Transport
+from faceapp.gui.camera_view import OVERLAY_LABELS, OVERLAYS, CameraView
+from faceapp.gui.camera_worker import CameraRequest, CameraWorker
+from faceapp.gui.session import Session
 
 SOURCES = (("sim", "Simulated camera"), ("webcam", "Webcam"), ("video", "Video file"), ("folder", "Image folder"))
 NO_EXTRACTOR = "none"

@@ -13,9 +13,9 @@ from collections import deque
 import numpy as np
 import pyqtgraph as pg
 
-from ..observation import Observation
-from .camera_worker import Shown
-from .overlay_geometry import NOSE_TIP, box_polyline, contour_polyline, pose_axes
+from faceapp.data.observation import Observation
+from faceapp.gui.camera_worker import Shown
+from faceapp.gui.overlay_geometry import NOSE_TIP, box_polyline, contour_polyline, pose_axes
 
 OVERLAYS = ("landmarks", "contours", "box", "pose")
 OVERLAY_LABELS = {"landmarks": "68 landmarks", "contours": "contours", "box": "face box",

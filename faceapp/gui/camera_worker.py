@@ -20,11 +20,11 @@ import cv2
 import numpy as np
 from PySide6.QtCore import QObject, Signal
 
-from ..camera import Frame, FrameSource
-from ..errors import UserError
-from ..observation import Observation
-from ..plugins import Registries, registries
-from .messages import error_text
+from faceapp.hardware.camera import Frame, FrameSource
+from faceapp.util.errors import UserError
+from faceapp.data.observation import Observation
+from faceapp.plugins import Registries, registries
+from faceapp.gui.messages import error_text
 
 DEFAULT_FPS = 30.0
 

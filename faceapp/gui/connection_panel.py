@@ -12,9 +12,9 @@ from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtWidgets import (QComboBox, QFileDialog, QHBoxLayout, QLabel, QPushButton, QSizePolicy,
                                QToolButton, QWidget)
 
-from ..errors import UserError
-from ..head import Head, load_head_file
-from .session import Session
+from faceapp.util.errors import UserError
+from faceapp.hardware.head import Head, load_head_file
+from faceapp.gui.session import Session
 
 BAUD_RATES = ("9600", "19200", "38400", "57600", "115200", "230400", "460800", "921600")
 

@@ -1,4 +1,4 @@
-"""The window's connection to a head: a :class:`~faceapp.transport.Transport` driven from one
+"""The window's connection to a head: a :class:`~faceapp.hardware.transport.Transport` driven from one
 worker thread.
 
 Opening a port, writing to it and closing it all happen on the thread ``faceapp-transport``, so a
@@ -15,11 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 from PySide6.QtCore import QObject, Signal
 
-from ..clock import RealClock
-from ..head import Head
-from ..plugins import Registries, registries
-from ..transport import Transport
-from .messages import error_text as _message
+from faceapp.util.clock import RealClock
+from faceapp.hardware.head import Head
+from faceapp.plugins import Registries, registries
+from faceapp.hardware.transport import Transport
+from faceapp.gui.messages import error_text as _message
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 poses on the right, messages below.
 
 The window wires the panels to one :class:`~faceapp.gui.session.Session` and remembers the
-operator's choices in :class:`faceapp.settings.Settings`.  Two rules it keeps: nothing slow runs on
+operator's choices in :class:`faceapp.util.settings.Settings`.  Two rules it keeps: nothing slow runs on
 the GUI thread (ports and cameras are opened by workers), and closing it stops every worker.
 """
 from __future__ import annotations
@@ -15,17 +15,17 @@ from PySide6.QtCore import QByteArray, Qt, QTimer
 from PySide6.QtGui import QAction, QKeySequence, QShortcut
 from PySide6.QtWidgets import QDockWidget, QMainWindow, QMessageBox, QToolBar, QWidget
 
-from ..errors import UserError
-from ..head import Head, load_head_file
-from ..plugins import PluginFailure, Registries, registries
-from ..rig import default_camera
-from ..settings import Settings
-from .actuator_panel import ActuatorPanel
-from .camera_panel import CameraChoice, CameraPanel
-from .connection_panel import ConnectionPanel, HeadPicker
-from .messages import MessagesPanel
-from .pose_panel import PosePanel
-from .session import Session
+from faceapp.util.errors import UserError
+from faceapp.hardware.head import Head, load_head_file
+from faceapp.plugins import PluginFailure, Registries, registries
+from faceapp.hardware.rig import default_camera
+from faceapp.util.settings import Settings
+from faceapp.gui.actuator_panel import ActuatorPanel
+from faceapp.gui.camera_panel import CameraChoice, CameraPanel
+from faceapp.gui.connection_panel import ConnectionPanel, HeadPicker
+from faceapp.gui.messages import MessagesPanel
+from faceapp.gui.pose_panel import PosePanel
+from faceapp.gui.session import Session
 
 DEFAULT_SIZE = (1400, 900)
 

@@ -11,8 +11,8 @@ import statistics
 import time
 from typing import Any
 
-from ..errors import UserError
-from ..plugins import Registries, registries
+from faceapp.util.errors import UserError
+from faceapp.plugins import Registries, registries
 
 SLIDER_INTERVAL_MS = 20
 
@@ -21,16 +21,16 @@ def measure_view_fps(head: str = "simulated", camera: str = "sim", extractor: st
                      seconds: float = 5.0, reg: Registries | None = None,
                      start_timeout: float = 60.0) -> dict[str, Any]:
     """Frames shown per second (and the median interval) while sliders move."""
-    from .app import application, offscreen_without_display
+    from faceapp.gui.app import application, offscreen_without_display
 
     offscreen_without_display()
     reg = reg or registries()
     app = application()
     from PySide6.QtCore import Qt, QTimer
 
-    from .camera_panel import CameraChoice
-    from .main_window import MainWindow
-    from ..settings import Settings
+    from faceapp.gui.camera_panel import CameraChoice
+    from faceapp.gui.main_window import MainWindow
+    from faceapp.util.settings import Settings
 
     window = MainWindow(reg.heads.get(head), reg, settings=Settings.blank(), remember=False, autostart=False)
     window.camera.set_choice(CameraChoice.from_spec(camera, extractor))

@@ -10,7 +10,7 @@ import time
 
 from PySide6.QtWidgets import QPlainTextEdit, QWidget
 
-from ..errors import UserError
+from faceapp.util.errors import UserError
 
 COLORS = {"error": "#d1242f", "warning": "#b35900", "info": "#57606a"}
 MAX_LINES = 2000

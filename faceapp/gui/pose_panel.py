@@ -1,6 +1,6 @@
 """The pose library of the current head: a list of named poses and what to do with them.
 
-All storage is :class:`faceapp.poses.PoseLibrary` (the same files ``faceapp send --pose`` reads).
+All storage is :class:`faceapp.hardware.poses.PoseLibrary` (the same files ``faceapp send --pose`` reads).
 Each action takes its name or file as an optional argument and asks with a dialog only when it is
 missing, so the buttons and the tests run the same code.
 """
@@ -12,10 +12,10 @@ from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (QFileDialog, QGridLayout, QInputDialog, QListWidget, QMessageBox,
                                QPushButton, QVBoxLayout, QWidget)
 
-from ..errors import UserError
-from ..head import Head
-from ..poses import NEUTRAL, PoseLibrary
-from .session import Session
+from faceapp.util.errors import UserError
+from faceapp.hardware.head import Head
+from faceapp.hardware.poses import NEUTRAL, PoseLibrary
+from faceapp.gui.session import Session
 
 
 class PosePanel(QWidget):

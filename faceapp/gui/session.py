@@ -11,14 +11,14 @@ from typing import Mapping, Sequence
 import numpy as np
 from PySide6.QtCore import QObject, Signal
 
-from ..head import Head
-from ..plugins import Registries, registries
-from .link import TransportLink
+from faceapp.hardware.head import Head
+from faceapp.plugins import Registries, registries
+from faceapp.gui.link import TransportLink
 
 
 class Session(QObject):
     head_changed = Signal(object)
-    """A new head was picked (argument: the :class:`~faceapp.head.Head`)."""
+    """A new head was picked (argument: the :class:`~faceapp.hardware.head.Head`)."""
     values_changed = Signal(object)
     """The commanded pose changed (argument: resolved values in channel order)."""
     message = Signal(str, str)

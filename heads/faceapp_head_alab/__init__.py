@@ -4,7 +4,7 @@ RS485.  The vendor's frame layout is not public, so ``head.toml`` describes it w
 from __future__ import annotations
 
 import faceapp
-from faceapp.head import head_resource
+from faceapp.hardware.head import head_resource
 
 
 @faceapp.hookimpl

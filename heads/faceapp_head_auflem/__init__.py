@@ -4,7 +4,7 @@ random-motion dataset learns three values, as in the original study."""
 from __future__ import annotations
 
 import faceapp
-from faceapp.head import head_resource
+from faceapp.hardware.head import head_resource
 
 
 @faceapp.hookimpl

@@ -18,7 +18,7 @@ import tomllib
 from importlib.resources import files
 
 import faceapp
-from faceapp.head import Head, head_from_dict, head_resource
+from faceapp.hardware.head import Head, head_from_dict, head_resource
 
 
 def simulated_head() -> Head:

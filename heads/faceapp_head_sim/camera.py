@@ -17,7 +17,7 @@ Spec: ``sim`` or ``sim:OPTION=VALUE,...`` (the same options are accepted as keyw
     seed of the sensor noise and, when the camera has to make a world of its own, of its physics.
 
 Time: ``read()`` renders the world at the clock's present (or, from the stale buffer, at the time
-that frame was captured).  On a :class:`~faceapp.clock.VirtualClock` each ``read()`` then advances
+that frame was captured).  On a :class:`~faceapp.util.clock.VirtualClock` each ``read()`` then advances
 the clock by one frame period (1/fps), as a real camera's read takes a frame period; on a real
 clock ``read()`` waits for the next frame slot, so a reader runs at ``fps``.
 
@@ -31,11 +31,11 @@ import dataclasses
 import math
 from typing import Any
 
-from faceapp.camera import Frame, FrameSource, FrameSourceKind
-from faceapp.clock import VirtualClock
-from faceapp.errors import UserError
-from faceapp.head import Head, is_int
-from faceapp.transport import Transport
+from faceapp.hardware.camera import Frame, FrameSource, FrameSourceKind
+from faceapp.util.clock import VirtualClock
+from faceapp.util.errors import UserError
+from faceapp.hardware.head import Head, is_int
+from faceapp.hardware.transport import Transport
 
 from .params import CAMERA
 from .render import Renderer
@@ -170,7 +170,7 @@ def open_camera(spec: str, head: Head | None = None, transport: Transport | None
     world = getattr(transport, "world", None)
     if not isinstance(world, SimWorld):
         if head is None:
-            from faceapp.rig import resolve_head
+            from faceapp.hardware.rig import resolve_head
 
             head = resolve_head("simulated")
         clock = transport.clock if transport is not None else VirtualClock()

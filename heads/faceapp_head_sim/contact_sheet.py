@@ -13,7 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from faceapp.head import Head
+from faceapp.hardware.head import Head
 
 from . import simulated_head
 from .camera import SimCamera

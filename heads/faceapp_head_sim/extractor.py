@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import dataclasses
 
-from faceapp.camera import Frame
-from faceapp.extractor import Extractor, ExtractorKind
-from faceapp.observation import Observation
+from faceapp.hardware.camera import Frame
+from faceapp.features.extractor import Extractor, ExtractorKind
+from faceapp.data.observation import Observation
 
 
 class SimExtractor(Extractor):

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from faceapp.head import Head
+from faceapp.hardware.head import Head
 
 from .params import DEFAULT_PHYSICS, PHYSICS
 

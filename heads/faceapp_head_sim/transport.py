@@ -1,6 +1,6 @@
 """The ``sim`` transport: commands go to a :class:`~faceapp_head_sim.world.SimWorld`.
 
-It is a real :class:`~faceapp.transport.Transport` (clamping, mirror links, rate limit with
+It is a real :class:`~faceapp.hardware.transport.Transport` (clamping, mirror links, rate limit with
 coalescing), so everything above it behaves exactly as with hardware; only ``_write`` differs.
 """
 from __future__ import annotations
@@ -9,10 +9,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from faceapp.clock import Clock, VirtualClock
-from faceapp.errors import TransportError
-from faceapp.head import Head, is_int
-from faceapp.transport import Transport, TransportKind
+from faceapp.util.clock import Clock, VirtualClock
+from faceapp.util.errors import TransportError
+from faceapp.hardware.head import Head, is_int
+from faceapp.hardware.transport import Transport, TransportKind
 
 from .world import SimWorld
 

@@ -3,8 +3,8 @@
 A :class:`SimWorld` is what the ``sim`` transport drives and the ``sim`` camera films.  It holds no
 pixels: cameras render it (each with its own sensor settings) through the shared, precomputed
 :class:`~faceapp_head_sim.deform.Deformer`.  Everything is a function of time on the world's clock,
-so a :class:`~faceapp.clock.VirtualClock` makes headless work instant and reproducible and a
-:class:`~faceapp.clock.RealClock` makes it live for the GUI.
+so a :class:`~faceapp.util.clock.VirtualClock` makes headless work instant and reproducible and a
+:class:`~faceapp.util.clock.RealClock` makes it live for the GUI.
 """
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from faceapp.clock import Clock, VirtualClock
-from faceapp.head import Head
-from faceapp.observation import AU_NAMES, Observation
+from faceapp.util.clock import Clock, VirtualClock
+from faceapp.hardware.head import Head
+from faceapp.data.observation import AU_NAMES, Observation
 
 from .deform import Deformer
 from .face import load_face

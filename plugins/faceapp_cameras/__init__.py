@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import faceapp
-from faceapp.camera import FrameSourceKind
+from faceapp.hardware.camera import FrameSourceKind
 
 from .images import accepts_images, open_images
 from .opencv import accepts_opencv, open_opencv

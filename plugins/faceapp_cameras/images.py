@@ -10,8 +10,8 @@ import re
 from pathlib import Path
 from typing import Any
 
-from faceapp.camera import Frame, FrameSource
-from faceapp.errors import UserError
+from faceapp.hardware.camera import Frame, FrameSource
+from faceapp.util.errors import UserError
 
 PREFIX = "images:"
 IMAGE_EXTENSIONS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm"}

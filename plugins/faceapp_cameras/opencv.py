@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from faceapp.camera import Frame, FrameSource
-from faceapp.clock import Clock, RealClock
-from faceapp.errors import UserError
+from faceapp.hardware.camera import Frame, FrameSource
+from faceapp.util.clock import Clock, RealClock
+from faceapp.util.errors import UserError
 
 PREFIX = "opencv:"
 VIDEO_EXTENSIONS = {".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv", ".flv"}

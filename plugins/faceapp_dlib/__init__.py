@@ -8,7 +8,7 @@ geometry behind each AU estimate.
 from __future__ import annotations
 
 import faceapp
-from faceapp.extractor import ExtractorKind
+from faceapp.features.extractor import ExtractorKind
 
 
 def _create(**options):

@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from faceapp.facemodel import inter_ocular
+from faceapp.features.facemodel import inter_ocular
 from faceapp.plugins import Registries, registries
 
 

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from faceapp.observation import AU_NAMES
+from faceapp.data.observation import AU_NAMES
 
 MEASURES = ("brow_inner", "brow_outer", "brow_all", "brow_gap", "eye_open", "lower_lid", "nose_len",
             "upper_lip", "mouth_w", "corner_elev", "lip_thick", "lip_gap", "chin_lip", "jaw")

@@ -23,7 +23,7 @@ Per frame:
 
 2. **Landmarks**: the shape predictor on the full-resolution grey image in that box.
 3. **Pose and 3D landmarks**: :mod:`faceapp_dlib.pose` (``cv2.solvePnP`` against
-   :mod:`faceapp.facemodel`).  Intrinsics come from ``frame.meta['camera_matrix']`` or
+   :mod:`faceapp.features.facemodel`).  Intrinsics come from ``frame.meta['camera_matrix']`` or
    ``frame.meta['focal_px']`` when the camera knows them, else OpenFace's guess from the image
    size.
 4. **AU intensities**: an *estimate* from landmark geometry relative to the neutral face
@@ -31,7 +31,7 @@ Per frame:
 
 Frames without a face give ``Observation.failed`` (success 0); so do images too small to hold a
 detectable face (under 16 px).  Grey (2-D) and BGRA images are accepted; other dtypes than uint8
-are a :class:`~faceapp.errors.UserError`.  Outputs are rounded (3D landmarks and translation to
+are a :class:`~faceapp.util.errors.UserError`.  Outputs are rounded (3D landmarks and translation to
 0.001 mm, angles to 1e-6 rad, AUs to 1e-4) so feature files stay small; 2D landmarks are whole
 pixels, as dlib gives them.
 """
@@ -44,12 +44,12 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from faceapp.camera import Frame
-from faceapp.errors import UserError
-from faceapp.extractor import Extractor
-from faceapp.facemodel import camera_matrix
-from faceapp.features import frontal_landmarks
-from faceapp.observation import Observation
+from faceapp.hardware.camera import Frame
+from faceapp.util.errors import UserError
+from faceapp.features.extractor import Extractor
+from faceapp.features.facemodel import camera_matrix
+from faceapp.features.kinds import frontal_landmarks
+from faceapp.data.observation import Observation
 
 from .aus import AuEstimator
 from .pose import fit_pose

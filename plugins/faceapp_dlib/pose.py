@@ -1,4 +1,4 @@
-"""Head pose and 3D landmarks from 68 2D landmarks and the generic face (:mod:`faceapp.facemodel`).
+"""Head pose and 3D landmarks from 68 2D landmarks and the generic face (:mod:`faceapp.features.facemodel`).
 
 Pose: ``cv2.solvePnP`` (iterative Levenberg-Marquardt, started from the previous frame's pose when
 tracking, else from SQPnP) fits the generic face to the *rigid* landmarks only, those that an
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from faceapp.facemodel import MODEL_MM, matrix_to_euler
+from faceapp.features.facemodel import MODEL_MM, matrix_to_euler
 
 RIGID = np.array([0, 1, 2, 14, 15, 16, 27, 28, 29, 30, 31, 32, 33, 34, 35, 36, 39, 42, 45])
 """Landmarks the pose is fitted to (see the module docstring)."""

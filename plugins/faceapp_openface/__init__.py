@@ -9,7 +9,7 @@ video needs the binary, found on ``PATH`` or through ``OPENFACE_BIN``.  See
 from __future__ import annotations
 
 import faceapp
-from faceapp.extractor import ExtractorKind
+from faceapp.features.extractor import ExtractorKind
 
 
 def _create(**options):

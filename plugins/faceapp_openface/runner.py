@@ -27,11 +27,11 @@ from typing import Sequence
 
 import cv2
 
-from faceapp.camera import Frame
-from faceapp.errors import UserError
-from faceapp.extractor import Extractor
-from faceapp.featurefile import FeatureTable, read_features
-from faceapp.observation import Observation
+from faceapp.hardware.camera import Frame
+from faceapp.util.errors import UserError
+from faceapp.features.extractor import Extractor
+from faceapp.data.featurefile import FeatureTable, read_features
+from faceapp.data.observation import Observation
 
 ENV_VAR = "OPENFACE_BIN"
 VIDEO_TOOL = "FeatureExtraction"
@@ -92,7 +92,7 @@ def require_binary(tool: str = VIDEO_TOOL) -> Path:
 
 
 def read_observations(path: str | Path) -> list[Observation]:
-    """An OpenFace CSV as observations (see :func:`faceapp.featurefile.read_features`)."""
+    """An OpenFace CSV as observations (see :func:`faceapp.data.featurefile.read_features`)."""
     return read_features(path).observations()
 
 

@@ -19,14 +19,14 @@ Each kind's ``build(pca=None, seed=0)`` returns an unfitted multi-output estimat
             on a 500-pose simulated-head dataset with dlib68 distances: GP (PCA 30) 21.8, ridge
             21.5, PCA27 + LR 24.1 mean test RMSE: the landmark error, not the model, is the limit
             there, which is why ``faceapp evaluate``'s own configuration changes the features
-            (appearance, :mod:`faceapp.learning`) and keeps ``ridge``.
+            (appearance, :mod:`faceapp.learn.training`) and keeps ``ridge``.
 ``mean``    predicts the training mean of each actuator: the floor every model must clear.
 
 Targets are standardised with ``TransformedTargetRegressor`` for models that are not scale-free
 (SVR, MLP; the GP normalises its own), so one set of hyperparameters fits actuators of any range.
 
 Only stock scikit-learn classes are used, so a fitted pipeline saves with ``skops.io`` and loads
-again without trusting any project code (:mod:`faceapp.modelfile`).  scikit-learn is imported when a
+again without trusting any project code (:mod:`faceapp.learn.modelfile`).  scikit-learn is imported when a
 model is built, not when the plugin loads, so commands that train nothing start fast.
 """
 from __future__ import annotations
@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 import faceapp
-from faceapp.regressor import RegressorKind
+from faceapp.learn.regressor import RegressorKind
 
 N_JOBS = 2
 """Parallel fits inside the grid searches (the target machine has two cores)."""

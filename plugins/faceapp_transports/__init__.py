@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import faceapp
-from faceapp.transport import NullTransport, TransportKind
+from faceapp.hardware.transport import NullTransport, TransportKind
 
 from .frame import FRAME_KIND
 from .maestro import MAESTRO_KIND

@@ -34,9 +34,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from faceapp.errors import HeadFileError
-from faceapp.head import TRANSPORT_COMMON, Head, is_int
-from faceapp.transport import SerialTransport, TransportKind
+from faceapp.util.errors import HeadFileError
+from faceapp.hardware.head import TRANSPORT_COMMON, Head, is_int
+from faceapp.hardware.transport import SerialTransport, TransportKind
 
 CHECKSUMS = ("none", "sum8", "xor")
 FRAME_KEYS = {"start", "address", "checksum", "end"}

@@ -37,9 +37,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from faceapp.errors import HeadFileError
-from faceapp.head import TRANSPORT_COMMON, Head, is_int, is_number
-from faceapp.transport import SerialTransport, TransportKind
+from faceapp.util.errors import HeadFileError
+from faceapp.hardware.head import TRANSPORT_COMMON, Head, is_int, is_number
+from faceapp.hardware.transport import SerialTransport, TransportKind
 
 SET_TARGET = 0x84
 SET_MULTIPLE_TARGETS = 0x9F

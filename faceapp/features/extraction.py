@@ -1,7 +1,7 @@
 """Extracting features for every frame of a dataset, resumably: ``features/<extractor>.csv``.
 
 The feature file has one row per ``samples.csv`` row, in the same order (OpenFace 2.x columns, see
-:mod:`faceapp.featurefile`).  Rows are appended as frames are done, so an interrupted extraction
+:mod:`faceapp.data.featurefile`).  Rows are appended as frames are done, so an interrupted extraction
 keeps what it wrote; running it again continues after the last complete row (a half-written last
 line is cut off first).  Nothing already written is rewritten.
 
@@ -16,7 +16,7 @@ results, move the features file away and extract again from scratch.
 
 An extractor that can do many frames at once (``extract_files(paths)``, e.g. OpenFace's
 ``FeatureExtraction`` on an image sequence) gets all remaining frames in one call; the others get
-one :class:`~faceapp.camera.Frame` at a time, with the next JPEG decoded on a second thread.
+one :class:`~faceapp.hardware.camera.Frame` at a time, with the next JPEG decoded on a second thread.
 
 A missing frame file is an error (the dataset is incomplete; nothing is written for it).  A frame
 file that exists but cannot be decoded gets a ``success = 0`` row and is reported, so one damaged
@@ -34,14 +34,14 @@ from typing import Any, Iterator, TextIO
 import cv2
 import numpy as np
 
-from .camera import Frame
-from .dataset import Dataset
-from .errors import UserError
-from .extractor import Extractor, ExtractorKind
-from .featurefile import FeatureAppender
-from .observation import Observation
-from .plugins import Registries, registries
-from .progress import Progress
+from faceapp.hardware.camera import Frame
+from faceapp.data.dataset import Dataset
+from faceapp.util.errors import UserError
+from faceapp.features.extractor import Extractor, ExtractorKind
+from faceapp.data.featurefile import FeatureAppender
+from faceapp.data.observation import Observation
+from faceapp.plugins import Registries, registries
+from faceapp.util.progress import Progress
 
 FLUSH_ROWS = 20
 """Rows buffered before they are appended (the file is flushed after each append)."""

@@ -34,9 +34,9 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .errors import HeadFileError, UserError
-from .head import Head, head_from_dict
-from .fileio import atomic_write, json_default
+from faceapp.util.errors import HeadFileError, UserError
+from faceapp.hardware.head import Head, head_from_dict
+from faceapp.util.files import atomic_write, json_default
 
 FORMAT = 1
 META_FILE = "dataset.json"

@@ -14,10 +14,10 @@ from typing import Mapping
 
 import numpy as np
 
-from .errors import UserError
-from .head import Head
-from .paths import data_dir
-from .fileio import atomic_write
+from faceapp.util.errors import UserError
+from faceapp.hardware.head import Head
+from faceapp.util.paths import data_dir
+from faceapp.util.files import atomic_write
 
 FORMAT = 1
 NEUTRAL = "neutral"

@@ -8,11 +8,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from .camera import FrameSource
-from .errors import UserError
-from .head import Head, load_head_file
-from .plugins import Registries, registries
-from .transport import Transport
+from faceapp.hardware.camera import FrameSource
+from faceapp.util.errors import UserError
+from faceapp.hardware.head import Head, load_head_file
+from faceapp.plugins import Registries, registries
+from faceapp.hardware.transport import Transport
 
 DEFAULT_HEAD = "simulated"
 

@@ -1,4 +1,4 @@
-"""Feature extractors: frames in, :class:`~faceapp.observation.Observation` out.
+"""Feature extractors: frames in, :class:`~faceapp.data.observation.Observation` out.
 
 An extractor is stateful (it tracks the face between frames, and AU estimates may be relative to a
 neutral face seen earlier), so each video or dataset gets a fresh one from ``ExtractorKind.create``
@@ -9,8 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
-from .camera import Frame
-from .observation import Observation
+from faceapp.hardware.camera import Frame
+from faceapp.data.observation import Observation
 
 
 class Extractor:

@@ -24,16 +24,16 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from . import __version__
-from . import features as feat
-from .dataset import Dataset
-from .errors import UserError
-from .featurefile import FeatureTable, read_features
-from .head import Head
+from faceapp import __version__
+from faceapp.features import kinds as feat
+from faceapp.data.dataset import Dataset
+from faceapp.util.errors import UserError
+from faceapp.data.featurefile import FeatureTable, read_features
+from faceapp.hardware.head import Head
 
 APPEARANCE = "appearance"
 FEATURE_KINDS: tuple[str, ...] = (*feat.FEATURE_KINDS, APPEARANCE)
-"""The paper's three kinds (:mod:`faceapp.features`) and ours, ``appearance`` (see below)."""
+"""The paper's three kinds (:mod:`faceapp.features.kinds`) and ours, ``appearance`` (see below)."""
 PAPER_KINDS: tuple[str, ...] = tuple(feat.FEATURE_KINDS)
 MIN_HOLDS = 30
 """Fewer usable random holds than this cannot train nine actuators and test them (and leave the MLP
@@ -346,7 +346,7 @@ class Fitted:
 def build_model(model: str, pca: int | None = None, seed: int = 0, reg: Any = None) -> Any:
     """An unfitted estimator of a registered regressor kind."""
     if reg is None:
-        from .plugins import registries
+        from faceapp.plugins import registries
 
         reg = registries()
     kind = reg.regressors.get(model)
@@ -404,7 +404,7 @@ def train_model(dataset: str | Path, features: str, model: str, pca: int | None 
                 extractor: str | None = None, seed: int = 0, test_fraction: float = 0.2,
                 keep_all_aus: bool = False, reg: Any = None) -> tuple[Any, dict[str, Any]]:
     """Fit one model on the training holds of a dataset; return the estimator and the metadata a
-    model file stores (:mod:`faceapp.modelfile`).
+    model file stores (:mod:`faceapp.learn.modelfile`).
 
     The saved model is the one fitted on the training holds only, so the test RMSE in its metadata
     is an honest figure for it.  With ``features="aus"`` the AUs no actuator moves on the training
@@ -412,7 +412,7 @@ def train_model(dataset: str | Path, features: str, model: str, pca: int | None 
     """
     from datetime import datetime, timezone
 
-    from .analysis import unmoved_au_columns
+    from faceapp.learn.correlation import unmoved_au_columns
 
     data = load_training_data(dataset, kinds=(features,), extractor=extractor)[features]
     train_rows, test_rows = split_by_hold(data.holds, test_fraction, seed)

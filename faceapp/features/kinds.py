@@ -3,7 +3,7 @@
 ================  =====  ==========================================================================
 kind              size   what
 ================  =====  ==========================================================================
-``aus``           17     OpenFace's AU intensities (0-5), in :data:`faceapp.observation.AU_NAMES`
+``aus``           17     OpenFace's AU intensities (0-5), in :data:`faceapp.data.observation.AU_NAMES`
                          order (Auflem et al. 2022).
 ``landmarks``     204    the 68 3D landmarks centred on their centroid and rotated to a frontal
                          view by the head pose (Heisler & Becker-Asano 2024): ``R^T (X_i - mean)``
@@ -20,8 +20,8 @@ Rows of frames without a face (``success = 0``) are NaN, so they can never be mi
 face; :func:`hold_average` averages the frames of one static hold and skips them (the 7-frame
 averaging of the original study smooths the extractor's frame-to-frame jitter).
 
-``build(kind, source)`` takes a :class:`~faceapp.featurefile.FeatureTable`, a list of
-:class:`~faceapp.observation.Observation` or one observation.
+``build(kind, source)`` takes a :class:`~faceapp.data.featurefile.FeatureTable`, a list of
+:class:`~faceapp.data.observation.Observation` or one observation.
 """
 from __future__ import annotations
 
@@ -31,10 +31,10 @@ from typing import Callable, Sequence, Union
 import numpy as np
 from scipy.spatial.distance import pdist
 
-from .errors import UserError
-from .facemodel import euler_to_matrix
-from .featurefile import AU_COLUMNS, LANDMARKS_3D_COLUMNS, FeatureTable
-from .observation import AU_NAMES, N_LANDMARKS, Observation
+from faceapp.util.errors import UserError
+from faceapp.features.facemodel import euler_to_matrix
+from faceapp.data.featurefile import AU_COLUMNS, LANDMARKS_3D_COLUMNS, FeatureTable
+from faceapp.data.observation import AU_NAMES, N_LANDMARKS, Observation
 
 Source = Union[FeatureTable, Sequence[Observation], Observation]
 

@@ -8,7 +8,7 @@ goes out when its slot opens.
 
 Serial transports open their port with :func:`open_serial`, which uses ``serial.serial_for_url`` so
 that device paths, ``loop://``, ``socket://`` and ``rfc2217://`` all work, and which turns a missing,
-busy or forbidden port into a :class:`~faceapp.errors.TransportError` naming the port.
+busy or forbidden port into a :class:`~faceapp.util.errors.TransportError` naming the port.
 """
 from __future__ import annotations
 
@@ -19,9 +19,9 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .clock import Clock, RealClock
-from .errors import TransportError
-from .head import Head
+from faceapp.util.clock import Clock, RealClock
+from faceapp.util.errors import TransportError
+from faceapp.hardware.head import Head
 
 DEFAULT_RATE_HZ = 50.0
 

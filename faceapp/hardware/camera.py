@@ -1,7 +1,7 @@
 """Frame sources: where images of the face come from (webcam, video file, image folder, simulator).
 
 Device code here knows nothing of Qt; the GUI reads frames on a worker thread.  A frame may carry
-``truth``, the simulator's ground-truth :class:`~faceapp.observation.Observation`, which the ``sim``
+``truth``, the simulator's ground-truth :class:`~faceapp.data.observation.Observation`, which the ``sim``
 extractor reports and the recorder stores as ``features/sim.csv``.
 """
 from __future__ import annotations
@@ -11,7 +11,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .clock import Clock, RealClock
+from faceapp.util.clock import Clock, RealClock
 
 
 @dataclass

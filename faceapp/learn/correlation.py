@@ -30,8 +30,8 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
-from .errors import UserError
-from .learning import TrainingData, au_names_of, load_training_data
+from faceapp.util.errors import UserError
+from faceapp.learn.training import TrainingData, au_names_of, load_training_data
 
 UNCORRELATED_R = 0.2
 ENTANGLED_R = 0.7

@@ -1,6 +1,6 @@
 """Recording a random-motion dataset: any Transport, any FrameSource, into a dataset folder.
 
-Per schedule step (:mod:`faceapp.schedule`) the recorder sends the pose (``send_now``), waits the
+Per schedule step (:mod:`faceapp.data.schedule`) the recorder sends the pose (``send_now``), waits the
 settle time on the transport's clock (virtual for the simulated head, real for hardware), flushes
 the camera so the next frame shows the commanded pose, and captures the step's frames (``hold_frames``
 for a static hold, one for an interpolation frame).
@@ -44,14 +44,14 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from . import __version__
-from .camera import FrameSource
-from .dataset import (FEATURES_DIR, FORMAT, FRAMES_DIR, META_FILE, SAMPLES_FILE, fsync_dir, format_sample_row,
+from faceapp import __version__
+from faceapp.hardware.camera import FrameSource
+from faceapp.data.dataset import (FEATURES_DIR, FORMAT, FRAMES_DIR, META_FILE, SAMPLES_FILE, fsync_dir, format_sample_row,
                       frame_name, read_meta, samples_header, write_meta)
-from .errors import UserError
-from .head import Head, head_from_dict
-from .schedule import Schedule, ScheduleParams, estimate_seconds, make_schedule
-from .transport import Transport
+from faceapp.util.errors import UserError
+from faceapp.hardware.head import Head, head_from_dict
+from faceapp.data.schedule import Schedule, ScheduleParams, estimate_seconds, make_schedule
+from faceapp.hardware.transport import Transport
 
 PROTOCOL = "random-motion"
 TRUTH_EXTRACTOR = "sim"
@@ -340,7 +340,7 @@ class Recording:
 
     def _check_rows(self, samples: Path, rows: int) -> list[str]:
         """Every kept row must be the schedule's row: same step, kind, index, values, frame name."""
-        from .dataset import read_samples
+        from faceapp.data.dataset import read_samples
 
         s = read_samples(samples, self.head.names)
         if rows > self.schedule.total_frames:
@@ -592,7 +592,7 @@ def encode_image(image: np.ndarray, settings: RecordSettings) -> bytes:
 
 def truth_line(obs: Any, frame_no: int, timestamp: float) -> bytes:
     """One ``features/sim.csv`` row of a frame's ground truth, byte for byte what
-    :func:`faceapp.featurefile.format_rows` writes (a test holds the two together): OpenFace column
+    :func:`faceapp.data.featurefile.format_rows` writes (a test holds the two together): OpenFace column
     order, ``", "`` separator, ``frame``/``face_id``/``success`` as integers, floats as ``repr``, zeros
     on a failed row.  ``frame`` is the 1-based row number, ``timestamp`` the samples.csv time.
     Values are rounded first, as featurefile asks of extractors: 0.001 mm / px for positions,
@@ -600,7 +600,7 @@ def truth_line(obs: Any, frame_no: int, timestamp: float) -> bytes:
 
     Written out here because the general table writer costs ~1 ms per single row, which is a tenth
     of the whole per-frame budget of a simulated recording."""
-    from .featurefile import COLUMNS, SEP
+    from faceapp.data.featurefile import COLUMNS, SEP
 
     n_feat = len(COLUMNS) - 5
     if not obs.success:
@@ -629,7 +629,7 @@ def round_truth(obs: Any) -> Any:
 
 
 def truth_header() -> bytes:
-    from .featurefile import COLUMNS, header_line
+    from faceapp.data.featurefile import COLUMNS, header_line
 
     return header_line(COLUMNS).encode()
 

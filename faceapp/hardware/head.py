@@ -40,7 +40,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .errors import HeadFileError
+from faceapp.util.errors import HeadFileError
 
 NAME_RE = re.compile(r"^[a-z][a-z0-9_\-]*$")
 

@@ -7,14 +7,14 @@ round.  We write, in this order, the groups we have::
     frame, face_id, timestamp, confidence, success,
     pose_Tx, pose_Ty, pose_Tz, pose_Rx, pose_Ry, pose_Rz,
     x_0..x_67, y_0..y_67, X_0..X_67, Y_0..Y_67, Z_0..Z_67,
-    AU01_r .. AU45_r (the 17 of :data:`faceapp.observation.AU_NAMES`)
+    AU01_r .. AU45_r (the 17 of :data:`faceapp.data.observation.AU_NAMES`)
 
 ``frame`` is the 1-based row number, as in OpenFace.  Numbers are written as the shortest text that
 reads back to the same float (Python ``repr``), so a file read and written again is unchanged;
 extractors round their output to a sensible precision (e.g. 0.001 mm) to keep files small.  On rows
 with ``success = 0`` the values mean nothing: OpenFace writes zeros there, and so do we; readers
 mask those rows (:meth:`FeatureTable.observations` gives failed observations, and
-:func:`faceapp.features.build` gives NaN rows).
+:func:`faceapp.features.kinds.build` gives NaN rows).
 
 Reading is forgiving where OpenFace versions differ and strict where data would be wrong:
 
@@ -39,9 +39,9 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from .errors import UserError
-from .observation import AU_NAMES, N_LANDMARKS, Observation
-from .fileio import atomic_write
+from faceapp.util.errors import UserError
+from faceapp.data.observation import AU_NAMES, N_LANDMARKS, Observation
+from faceapp.util.files import atomic_write
 
 SEP = ", "
 """OpenFace's separator."""

@@ -30,9 +30,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from . import __version__
-from .errors import UserError
-from .fileio import atomic_write, check_out_file
+from faceapp import __version__
+from faceapp.util.errors import UserError
+from faceapp.util.files import atomic_write, check_out_file
 
 FORMAT = "faceapp-model"
 FORMAT_VERSION = 1
@@ -72,11 +72,11 @@ class Model:
 
     def features(self, observation: Any, image: np.ndarray | None = None) -> np.ndarray:
         """The model's input vector for one frame: its feature kind built from ``observation`` (a
-        :class:`~faceapp.observation.Observation`), restricted to the columns it was trained on
+        :class:`~faceapp.data.observation.Observation`), restricted to the columns it was trained on
         (AUs left out in training stay out).  ``appearance`` models also need the frame ``image``.
         NaN when the frame has no face."""
-        from . import features as feat
-        from . import learning
+        from faceapp.features import kinds as feat
+        from faceapp.learn import training as learning
 
         kind = self.feature_kind
         if kind == learning.APPEARANCE:
@@ -90,14 +90,14 @@ class Model:
     # What the per-frame calls need from the metadata, worked out on first use, not on every frame.
     @cached_property
     def _appearance_spec(self) -> Any:
-        from .learning import AppearanceSpec
+        from faceapp.learn.training import AppearanceSpec
 
         return AppearanceSpec.from_dict(self.meta["feature_params"])
 
     @cached_property
     def _columns(self) -> list[int]:
         """Positions of the trained feature columns in the full vector of the model's kind."""
-        from .features import feature_names
+        from faceapp.features.kinds import feature_names
 
         names = feature_names(self.feature_kind)
         index = {n: i for i, n in enumerate(names)}
@@ -105,7 +105,7 @@ class Model:
 
     @cached_property
     def _head(self) -> Any:
-        from .head import head_from_dict
+        from faceapp.hardware.head import head_from_dict
 
         return head_from_dict(self.meta["head"], source="model file")
 

@@ -40,8 +40,8 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
-from .errors import UserError
-from .head import Head
+from faceapp.util.errors import UserError
+from faceapp.hardware.head import Head
 
 KINDS = ("neutral", "interp", "random")
 SAMPLERS = ("uniform", "sobol")

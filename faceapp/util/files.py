@@ -66,7 +66,7 @@ def check_out_file(path: str | Path, overwrite: bool = False, example: str = "ou
     """Refuse an unusable ``--out`` file before any work is done: a folder, an existing file
     (unless ``overwrite``), a missing, non-folder or unwritable parent.  Parents are never created,
     so a typo in a path does not scatter folders; a full disk can still fail the write later."""
-    from .errors import UserError
+    from faceapp.util.errors import UserError
 
     path = Path(path)
     if path.is_dir():

@@ -1,6 +1,6 @@
 """Settings that persist between runs of the operator window (last head, port, camera, layout).
 
-Kept as one small JSON file in :func:`faceapp.paths.config_dir` (``gui.json``) and free of Qt, so the
+Kept as one small JSON file in :func:`faceapp.util.paths.config_dir` (``gui.json``) and free of Qt, so the
 same store can be read by scripts and tested without a display.  Values are plain JSON (window
 geometry arrives as base64 text).  A settings file that cannot be read is never overwritten: it is
 moved aside to ``gui.json.bad`` on the next save, and the window starts with defaults.
@@ -13,8 +13,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from .paths import config_dir
-from .fileio import atomic_write
+from faceapp.util.paths import config_dir
+from faceapp.util.files import atomic_write
 
 FORMAT = 1
 FILENAME = "gui.json"

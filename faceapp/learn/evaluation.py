@@ -14,7 +14,7 @@ key                features    model
                                the training set): our best model on landmarks, the kind of input that
                                can come from a human face when mirroring
 ``ours``           appearance  the face's grey-level appearance aligned by its landmarks
-                               (:mod:`faceapp.learning`, "appearance"), ridge regression
+                               (:mod:`faceapp.learn.training`, "appearance"), ridge regression
 =================  ==========  =======================================================================
 
 Why appearance: on the simulated head the extractor's landmark error (dlib68) is about as large as
@@ -23,7 +23,7 @@ what the actuators do to the landmarks, so every landmark model levels off near 
 lose.  The fit uses only training holds; the crop geometry comes from the neutral holds.
 
 As in the paper, the AU configurations leave out the AUs that no actuator moves (AU10 on the
-paper's head); here they are found on the *training* holds only (:mod:`faceapp.analysis`), so the
+paper's head); here they are found on the *training* holds only (:mod:`faceapp.learn.correlation`), so the
 test set never influences training.  The PCA sweep fits distances + LR for 3, 5, ..., 39 dimensions
 (the paper's "every second value from 3 to 40") and plots test RMSE against dimensions.  Like the
 paper's choice of 27 this sweep looks at the test set, so it is reported, not used to pick a model.
@@ -42,10 +42,10 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from . import __version__
-from .analysis import saved_figure, unmoved_au_columns
-from .errors import UserError
-from .learning import (APPEARANCE, PAPER_KINDS, TrainingData, au_names_of, choose_extractor, common_holds,
+from faceapp import __version__
+from faceapp.learn.correlation import saved_figure, unmoved_au_columns
+from faceapp.util.errors import UserError
+from faceapp.learn.training import (APPEARANCE, PAPER_KINDS, TrainingData, au_names_of, choose_extractor, common_holds,
                        fit_model, load_training_data, open_dataset, predict, read_feature_table,
                        rmse_per_actuator, split_by_hold)
 
