@@ -1,22 +1,36 @@
 """The one plugin manager, and the registries built from it.
 
 Built-in plugins and third-party plugins are found the same way: through the ``faceapp`` entry-point
-group.  Names in ``FACEAPP_DISABLE_PLUGINS`` (comma separated, entry-point names) are blocked before
-loading.  A plugin that fails to import is recorded in :attr:`Registries.failures` and reported by
-the CLI (stderr and ``faceapp plugins``) and the GUI (a dialog), never dropped silently.
+group (the core's own plugin modules too: :mod:`faceapp.features.builtin` for the feature kinds,
+:mod:`faceapp.hardware.user_heads` for the head files in the user's config folder).  Names in
+``FACEAPP_DISABLE_PLUGINS`` (comma separated, entry-point names) are blocked before loading.
+
+Failures are collected in :attr:`Registries.failures` and reported by the CLI (stderr and
+``faceapp plugins``) and the GUI (a dialog), never dropped silently: a plugin that fails to import, a
+hook that raises, a duplicate name, and :class:`PluginFailure` items a hook returns.
+
+Hooks are called through pluggy, one plugin at a time (:func:`call_each`), so that each contribution
+is attributed to its plugin and one broken plugin cannot stop the others.  ``FACEAPP_TRACE_PLUGINS=1``
+prints every hook call and its result on stderr (pluggy's hook-call monitoring).
 """
 from __future__ import annotations
 
 import importlib.metadata as importlib_metadata
 import os
+import sys
+import time
 import traceback
 from dataclasses import dataclass, field
-from typing import Any, Generic, Iterator, TypeVar
+from typing import Any, Callable, Generic, Iterator, Mapping, Sequence, TypeVar
 
 import pluggy
 
 from faceapp import PROJECT_NAME, hookspecs
-from faceapp.util.errors import DuplicateNameError, HeadFileError, UserError
+from faceapp.util.errors import DuplicateNameError, PluginFailure, UserError
+
+__all__ = ["KINDS", "Entry", "PluginFailure", "PluginManager", "Registries", "Registry", "build_registries",
+           "call_each", "create_manager", "disabled_plugins", "plugin_hooks", "plugin_package", "registries",
+           "set_registries", "trace_hook_calls"]
 
 T = TypeVar("T")
 
@@ -25,19 +39,19 @@ KINDS: dict[str, str] = {
     "transports": "faceapp_transports",
     "frame_sources": "faceapp_frame_sources",
     "extractors": "faceapp_feature_extractors",
+    "feature_kinds": "faceapp_feature_kinds",
     "regressors": "faceapp_regressors",
 }
 """Registry name -> hook that fills it."""
 
+SINGULAR: dict[str, str] = {
+    "heads": "head", "transports": "transport", "frame_sources": "camera kind", "extractors": "extractor",
+    "feature_kinds": "feature kind", "regressors": "regressor",
+}
+"""How messages name one entry of each registry ("unknown feature kind 'x'")."""
 
-@dataclass(frozen=True)
-class PluginFailure:
-    """A plugin (or user head file) that could not be loaded, and why."""
-
-    name: str
-    source: str
-    error: str
-    detail: str = ""
+DISABLE_ENV = "FACEAPP_DISABLE_PLUGINS"
+TRACE_ENV = "FACEAPP_TRACE_PLUGINS"
 
 
 @dataclass
@@ -61,13 +75,13 @@ class Registry(Generic[T]):
     def add(self, item: T, plugin: str, package: str = "", version: str = "") -> None:
         name = getattr(item, "name", None)
         if not isinstance(name, str) or not name:
-            raise UserError(f"plugin {plugin!r} contributed a {self.kind} entry without a name: {item!r}")
+            raise UserError(f"plugin {plugin!r} contributed a {self.singular} without a name: {item!r}")
         if name in self._entries:
             old = self._entries[name]
             raise DuplicateNameError(
-                f"duplicate {self.kind} name {name!r}: contributed by {_source(old.plugin, old.package)} "
-                f"and by {_source(plugin, package)}; rename one or disable a plugin with "
-                f"FACEAPP_DISABLE_PLUGINS"
+                f"duplicate {self.singular} name {name!r}: contributed by "
+                f"{_source(old.plugin, old.package, old.item)} and by {_source(plugin, package, item)}; "
+                f"rename one or disable a plugin with {DISABLE_ENV}"
             )
         self._entries[name] = Entry(name, item, plugin, package, version)
 
@@ -84,8 +98,7 @@ class Registry(Generic[T]):
 
     @property
     def singular(self) -> str:
-        return {"heads": "head", "transports": "transport", "frame_sources": "camera kind",
-                "extractors": "extractor", "regressors": "regressor"}.get(self.kind, self.kind)
+        return SINGULAR.get(self.kind, self.kind)
 
     def names(self) -> list[str]:
         return list(self._entries)
@@ -103,8 +116,13 @@ class Registry(Generic[T]):
         return len(self._entries)
 
 
-def _source(plugin: str, package: str) -> str:
-    return f"plugin {plugin!r} (package {package})" if package else f"plugin {plugin!r}"
+def _source(plugin: str, package: str, item: Any) -> str:
+    """Who contributed ``item``; with the file it was read from when it says (a head's ``source``), so
+    a clash names the user's head file, not only the plugin that reads the folder."""
+    origin = getattr(item, "source", "")
+    details = [f"package {package}" if package else "", origin if isinstance(origin, str) else ""]
+    details = [d for d in details if d]
+    return f"plugin {plugin!r} ({', '.join(details)})" if details else f"plugin {plugin!r}"
 
 
 @dataclass
@@ -116,6 +134,7 @@ class Registries:
     transports: Registry = field(default_factory=lambda: Registry("transports"))
     frame_sources: Registry = field(default_factory=lambda: Registry("frame_sources"))
     extractors: Registry = field(default_factory=lambda: Registry("extractors"))
+    feature_kinds: Registry = field(default_factory=lambda: Registry("feature_kinds"))
     regressors: Registry = field(default_factory=lambda: Registry("regressors"))
     failures: list[PluginFailure] = field(default_factory=list)
 
@@ -125,7 +144,7 @@ class Registries:
 
 def disabled_plugins() -> set[str]:
     """Plugin names blocked by ``FACEAPP_DISABLE_PLUGINS``."""
-    raw = os.environ.get("FACEAPP_DISABLE_PLUGINS", "")
+    raw = os.environ.get(DISABLE_ENV, "")
     return {p.strip() for p in raw.split(",") if p.strip()}
 
 
@@ -138,20 +157,27 @@ class PluginManager(pluggy.PluginManager):
 
 
 def create_manager(load_entrypoints: bool = True) -> tuple[PluginManager, list[PluginFailure]]:
-    """Build the plugin manager: hookspecs, blocked names, entry points, then ``check_pending``.
+    """Build the plugin manager: hookspecs, tracing if asked for, blocked names, entry points, then
+    ``check_pending`` (a hookimpl whose name is no hook, e.g. a typo, is an error).
 
     Entry points are loaded one at a time (rather than with ``load_setuptools_entrypoints``) so that
     one broken plugin is reported and the others still load.
     """
     pm = PluginManager()
     pm.add_hookspecs(hookspecs)
+    if os.environ.get(TRACE_ENV, "").strip() not in ("", "0"):
+        trace_hook_calls(pm)
     for name in disabled_plugins():
         pm.set_blocked(name)
     failures: list[PluginFailure] = []
+    tried: set[str] = set()
     if load_entrypoints:
         for dist, ep in _entry_points():
-            if pm.get_plugin(ep.name) or pm.is_blocked(ep.name):
+            # The same name twice: a distribution seen on two sys.path entries (an editable install run
+            # from its source folder); the first one counts, whether it loaded or failed.
+            if ep.name in tried or pm.is_blocked(ep.name):
                 continue
+            tried.add(ep.name)
             try:
                 plugin = ep.load()
             except Exception as exc:  # noqa: BLE001 - any import error must be reported
@@ -162,6 +188,43 @@ def create_manager(load_entrypoints: bool = True) -> tuple[PluginManager, list[P
             pm.distributions[ep.name] = dist
     pm.check_pending()
     return pm, failures
+
+
+def trace_hook_calls(pm: pluggy.PluginManager) -> Callable[[], None]:
+    """Print every hook call on stderr: which plugins are asked, what they return (contribution names),
+    or what they raise, and how long it took.  Returns pluggy's undo function.
+
+    Uses pluggy's hook-call monitoring, as datasette's ``DATASETTE_TRACE_PLUGINS`` does.  Because the
+    registries call each plugin on its own (:func:`call_each`), every line names one plugin.
+    ``sys.stderr`` is looked up at each call, so redirected or captured stderr sees the lines.
+    """
+    started: list[float] = []
+
+    def before(hook_name: str, hook_impls: Sequence[Any], kwargs: Mapping[str, Any]) -> None:
+        started.append(time.perf_counter())
+        who = ", ".join(impl.plugin_name for impl in hook_impls) or "no plugin"
+        args = ", ".join(f"{k}={v!r}" for k, v in kwargs.items())
+        print(f"faceapp trace: {hook_name}({args}) -> {who}", file=sys.stderr)
+
+    def after(outcome: Any, hook_name: str, hook_impls: Sequence[Any], kwargs: Mapping[str, Any]) -> None:
+        ms = (time.perf_counter() - started.pop()) * 1000.0 if started else 0.0
+        if outcome.exception is not None:
+            exc = outcome.exception
+            print(f"faceapp trace: {hook_name} raised {type(exc).__name__}: {exc} ({ms:.1f} ms)", file=sys.stderr)
+            return
+        names = [_label(item) for result in outcome.get_result() or []
+                 for item in (result if isinstance(result, (list, tuple)) else [result])]
+        print(f"faceapp trace: {hook_name} returned {', '.join(names) or 'nothing'} ({ms:.1f} ms)",
+              file=sys.stderr)
+
+    return pm.add_hookcall_monitoring(before, after)
+
+
+def _label(item: Any) -> str:
+    if isinstance(item, PluginFailure):
+        return f"failure {item.name!r}"
+    name = getattr(item, "name", None)
+    return str(name) if isinstance(name, str) else type(item).__name__
 
 
 def _entry_points() -> list[tuple[Any, Any]]:
@@ -194,61 +257,83 @@ def plugin_package(pm: pluggy.PluginManager, plugin_name: str) -> tuple[str, str
     return str(module), ""
 
 
+def plugin_hooks(pm: pluggy.PluginManager, plugin_name: str) -> list[str]:
+    """The faceapp hooks a registered plugin implements, in the order of :mod:`faceapp.hookspecs`."""
+    plugin = pm.get_plugin(plugin_name)
+    if plugin is None:
+        return []
+    have = {caller.name for caller in pm.get_hookcallers(plugin) or []}
+    order = [name for name in vars(hookspecs) if name.startswith(f"{PROJECT_NAME}_")]
+    return [name for name in order if name in have] + sorted(have - set(order))
+
+
+def call_each(pm: pluggy.PluginManager, hook_name: str) -> Iterator[tuple[str, list[Any] | Exception]]:
+    """Call one hook plugin by plugin; yield ``(plugin name, its contributions)``, or the exception
+    its hookimpl raised instead of the list.
+
+    Each call goes through pluggy's own machinery (a :meth:`~pluggy.PluginManager.subset_hook_caller`
+    without the other plugins' implementations), so hook-call monitoring (tracing) and other plugins'
+    wrappers apply as to a plain ``pm.hook.<name>()``, while each result stays attributed to its
+    plugin and one plugin's exception does not keep the next one from being asked.  A plain call
+    could give neither: pluggy returns one unlabelled list of results and stops at the first error.
+
+    Order: registration order (faceapp's own entry points first), with ``tryfirst`` hookimpls before
+    and ``trylast`` ones after the rest; the first contribution of a name is the one that stays.
+    """
+    caller = getattr(pm.hook, hook_name)
+    impls = [impl for impl in caller.get_hookimpls() if not (impl.wrapper or impl.hookwrapper)]
+    registered = {name: i for i, (name, _) in enumerate(pm.list_name_plugin())}
+    impls.sort(key=lambda impl: (0 if impl.tryfirst else 2 if impl.trylast else 1,
+                                 registered.get(impl.plugin_name, len(registered))))
+    for impl in impls:
+        others = [other.plugin for other in impls if other is not impl]
+        one = pm.subset_hook_caller(hook_name, remove_plugins=others)
+        try:
+            results = one()
+        except Exception as exc:  # noqa: BLE001 - a plugin's bug is reported, not fatal
+            yield impl.plugin_name, exc
+            continue
+        # pluggy leaves out None results, so ``results`` is [] or [this plugin's list].
+        wrong = [r for r in results if not isinstance(r, (list, tuple))]
+        if wrong:
+            yield impl.plugin_name, TypeError(f"{hook_name} returned {type(wrong[0]).__name__}, not a list")
+            continue
+        yield impl.plugin_name, [item for result in results for item in result]
+
+
 def build_registries(pm: pluggy.PluginManager | None = None,
-                     failures: list[PluginFailure] | None = None,
-                     user_heads: bool = True) -> Registries:
+                     failures: list[PluginFailure] | None = None) -> Registries:
     """Call every hook once and gather the contributions into registries.
 
     A plugin whose hook raises is reported as a failure, like one that fails to import; so is a
-    contribution whose name is taken already (the first one stays).  Head files in the user's config
-    folder are added last; a broken one is a failure, not a crash.
+    contribution whose name is taken already (the first one stays), and so is every
+    :class:`PluginFailure` a hook returns (a broken head file in the user's folder), while the rest
+    of that plugin's list is registered.
     """
     if pm is None:
         pm, failures = create_manager()
     reg = Registries(manager=pm, failures=list(failures or []))
     for kind, hook_name in KINDS.items():
         registry = reg.registry(kind)
-        for plugin_name, plugin in pm.list_name_plugin():
-            impl = getattr(plugin, hook_name, None)
-            if impl is None or pm.is_blocked(plugin_name):
-                continue
+        for plugin_name, outcome in call_each(pm, hook_name):
             package, version = plugin_package(pm, plugin_name)
-            try:
-                items = impl()
-            except UserError as exc:
-                reg.failures.append(PluginFailure(plugin_name, package, str(exc)))
+            if isinstance(outcome, UserError):
+                reg.failures.append(PluginFailure(plugin_name, package, str(outcome)))
                 continue
-            except Exception as exc:  # noqa: BLE001
+            if isinstance(outcome, Exception):
+                detail = "".join(traceback.format_exception(outcome))
                 reg.failures.append(PluginFailure(plugin_name, package, f"{hook_name} raised "
-                                                  f"{type(exc).__name__}: {exc}", traceback.format_exc()))
+                                                  f"{type(outcome).__name__}: {outcome}", detail))
                 continue
-            for item in items or []:
+            for item in outcome:
+                if isinstance(item, PluginFailure):
+                    reg.failures.append(item)
+                    continue
                 try:
                     registry.add(item, plugin_name, package, version)
                 except UserError as exc:  # a duplicate keeps the first and is reported
                     reg.failures.append(PluginFailure(plugin_name, package, str(exc)))
-    if user_heads:
-        _add_user_heads(reg)
     return reg
-
-
-def _add_user_heads(reg: Registries) -> None:
-    from faceapp.hardware.head import load_head_file
-    from faceapp.util.paths import user_heads_dir
-
-    folder = user_heads_dir()
-    if not folder.is_dir():
-        return
-    for path in sorted(folder.glob("*.toml")):
-        try:
-            head = load_head_file(path)
-        except HeadFileError as exc:
-            reg.failures.append(PluginFailure(path.name, str(path), str(exc)))
-            continue
-        try:
-            reg.heads.add(head, plugin=f"user:{path.name}", package=str(path))
-        except UserError as exc:
-            reg.failures.append(PluginFailure(path.name, str(path), str(exc)))
 
 
 _cached: Registries | None = None
@@ -266,4 +351,3 @@ def set_registries(reg: Registries | None) -> None:
     """Replace the process-wide registries (tests register plugins on their own manager)."""
     global _cached
     _cached = reg
-

@@ -6,9 +6,10 @@ import json
 
 import numpy as np
 import pytest
-from test_learn_data import write_synthetic_dataset
+from synthetic_dataset import write_synthetic_dataset
 
 from faceapp.learn import correlation as analysis
+from faceapp.learn import correlation_stats as stats
 from faceapp.cli import main
 from faceapp.data.observation import AU_NAMES
 
@@ -21,7 +22,7 @@ def dataset(tmp_path_factory):
 def test_pearson_matches_numpy(rng):
     a = rng.normal(size=(50, 3))
     b = np.c_[a[:, 0] * 2 + rng.normal(size=50) * 0.1, rng.normal(size=50), np.ones(50)]
-    r = analysis.pearson(a, b)
+    r = stats.pearson(a, b)
     for i in range(3):
         for j in range(2):
             assert r[i, j] == pytest.approx(np.corrcoef(a[:, i], b[:, j])[0, 1])
@@ -31,20 +32,20 @@ def test_pearson_matches_numpy(rng):
 
 def test_unmoved_and_entangled_columns():
     r = np.array([[0.9, 0.05, -0.3], [0.1, -0.15, 0.0]])
-    assert analysis.uncorrelated_columns(r, ["A", "B", "C"], 0.2) == ["B"]
-    assert analysis.uncorrelated_columns(np.array([[np.nan], [np.nan]]), ["K"], 0.2) == ["K"]
+    assert stats.uncorrelated_columns(r, ["A", "B", "C"], 0.2) == ["B"]
+    assert stats.uncorrelated_columns(np.array([[np.nan], [np.nan]]), ["K"], 0.2) == ["K"]
     raa = np.array([[1, 0.95, -0.75], [0.95, 1, 0.1], [-0.75, 0.1, 1]])
-    assert analysis.entangled_pairs(raa, ["A", "B", "C"], 0.7) == [("A", "B", 0.95), ("A", "C", -0.75)]
+    assert stats.entangled_pairs(raa, ["A", "B", "C"], 0.7) == [("A", "B", 0.95), ("A", "C", -0.75)]
 
 
 def test_threshold_rises_on_small_samples():
-    assert analysis.unmoved_threshold(500) == analysis.UNCORRELATED_R
-    assert analysis.unmoved_threshold(30) > 0.4
-    assert analysis.unmoved_threshold(30, n_actuators=9) > analysis.unmoved_threshold(30)
+    assert stats.unmoved_threshold(500) == stats.UNCORRELATED_R
+    assert stats.unmoved_threshold(30) > 0.4
+    assert stats.unmoved_threshold(30, n_actuators=9) > stats.unmoved_threshold(30)
     # The chance threshold is what noise reaches with p = 0.01.
     rng = np.random.default_rng(3)
     rs = [abs(np.corrcoef(rng.normal(size=30), rng.normal(size=30))[0, 1]) for _ in range(4000)]
-    assert np.mean(np.array(rs) > analysis.chance_r(30)) == pytest.approx(0.01, abs=0.006)
+    assert np.mean(np.array(rs) > stats.chance_r(30)) == pytest.approx(0.01, abs=0.006)
 
 
 def test_dataset_analysis_finds_what_the_synthetic_head_does(dataset):
@@ -86,6 +87,6 @@ def test_analyze_cli_json_and_bad_input(dataset, tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["uncorrelated_aus"] == ["AU10"] and doc["files"]["png"].endswith("correlation.png")
     assert main(["analyze", str(dataset), "--uncorrelated-r", "1.5"]) == 2
-    assert "--uncorrelated-r" in capsys.readouterr().err
+    assert "uncorrelated_r must be in (0, 1]" in capsys.readouterr().err
     assert main(["analyze", str(tmp_path / "nope")]) == 2
     assert "does not exist" in capsys.readouterr().err

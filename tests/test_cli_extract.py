@@ -9,49 +9,18 @@ import numpy as np
 import pytest
 
 from faceapp.cli import main
-from faceapp.data.dataset import FEATURES_DIR, FRAMES_DIR, SAMPLES_FILE, format_sample_row, frame_name, \
-    samples_header, write_meta
-from faceapp.data.featurefile import COLUMNS, read_features
-from faceapp.plugins import registries
-
-BLANK_ROWS = (3, 9)
+from faceapp.data.dataset import FEATURES_DIR, FRAMES_DIR, frame_name
+from faceapp.data.featurecolumns import COLUMNS
+from faceapp.data.featurefile import read_features
+from helpers import BLANK_ROWS, make_dataset
 
 
-def _make_dataset(folder: Path, rows: int = 12) -> Path:
-    """A small dataset folder in the documented layout: sim frames at a few poses, two blank frames."""
-    reg = registries()
-    head = reg.heads.get("simulated")
-    transport = reg.transports.get("sim").open(head)
-    cam = reg.frame_sources.get("sim").open("sim", head=head, transport=transport)
-    (folder / FRAMES_DIR).mkdir(parents=True)
-    rng = np.random.default_rng(3)
-    lines = [",".join(samples_header(head.names)) + "\n"]
-    for r in range(rows):
-        step, kind = r // 3, ("neutral" if (r // 3) % 2 == 0 else "random")
-        values = head.neutral.astype(float).copy()
-        if kind == "random":
-            for a in head.learned:
-                values[head.index(a.name)] = float(rng.integers(0, 256))
-        if r % 3 == 0:
-            transport.send_now(values)
-            transport.clock.sleep(head.settle)
-            cam.flush()
-        img = cam.read().image
-        if r in BLANK_ROWS:
-            img = np.full_like(img, 40)
-        name = frame_name(r, "jpg")
-        cv2.imwrite(str(folder / FRAMES_DIR / name), img, [cv2.IMWRITE_JPEG_QUALITY, 95])
-        lines.append(format_sample_row(step, kind, r % 3, r / 30, values, name))
-    (folder / SAMPLES_FILE).write_text("".join(lines))
-    write_meta(folder, {"format": 1, "status": "complete", "head": head.to_dict(), "protocol": {}, "seed": 0})
-    cam.close()
-    transport.close()
-    return folder
+
 
 
 @pytest.fixture(scope="module")
 def dataset_template(tmp_path_factory):
-    return _make_dataset(tmp_path_factory.mktemp("ds") / "d")
+    return make_dataset(tmp_path_factory.mktemp("ds") / "d")
 
 
 @pytest.fixture
@@ -175,7 +144,7 @@ def test_extract_file_image_and_out(dataset, tmp_path, capsys):
     assert len(read_features(out_csv)) == 1
     # An existing --out is not replaced without --force.
     code, _, err = _run(capsys, "extract-file", str(img), "--out", str(out_csv))
-    assert code == 2 and "--force" in err
+    assert code == 2 and "already exists" in err
     code, out, _ = _run(capsys, "extract-file", str(img), "--out", str(out_csv), "--force")
     assert code == 0 and "estimate" in out
 
@@ -213,7 +182,7 @@ def test_extract_file_errors(tmp_path, shared_data, capsys):
     assert code == 2 and "does not exist" in err
     code, _, err = _run(capsys, "extract-file", str(shared_data / "openface" / "openface_demo.csv"),
                         "--extractor", "dlib68")
-    assert code == 2 and "only --extractor openface reads" in err
+    assert code == 2 and "only the openface extractor reads" in err
     junk = tmp_path / "junk.mp4"
     junk.write_bytes(b"\x00" * 100)
     code, _, err = _run(capsys, "extract-file", str(junk), "--quiet")

@@ -1,4 +1,9 @@
-"""Every registered plugin, built-in or not, passes the same checks for its kind."""
+"""Every registered plugin, built-in or not, passes the same checks for its kind.
+
+Each check is marked ``each_plugin(kind)``: conftest.py collects one case per plugin of that kind
+(from registries built under the tests' isolation, not at import) and hands the test its
+``plugin_entry``, taken from the test's own registries.
+"""
 from __future__ import annotations
 
 import numpy as np
@@ -8,36 +13,37 @@ from faceapp.hardware.camera import Frame, FrameSourceKind
 from faceapp.features.extractor import Extractor, ExtractorKind
 from faceapp.hardware.head import Head, head_from_dict, parse_head
 from faceapp.data.observation import AU_NAMES, Observation
-from faceapp.plugins import build_registries
+from faceapp.plugins import Registries, registries
 from faceapp.learn.regressor import RegressorKind
 from faceapp.hardware.transport import Transport, TransportKind
 
-REG = build_registries()
+
+@pytest.fixture
+def reg() -> Registries:
+    """The registries of this test (built inside the isolation fixture; the same object the
+    ``plugin_entry`` fixture reads)."""
+    return registries()
 
 
-def entries(kind: str):
-    return [pytest.param(e, id=e.name) for e in REG.registry(kind).entries()]
+def test_no_plugin_failed_to_load(reg):
+    assert reg.failures == [], [f"{f.name}: {f.error}" for f in reg.failures]
 
 
-def test_no_plugin_failed_to_load():
-    assert REG.failures == [], [f"{f.name}: {f.error}" for f in REG.failures]
-
-
-@pytest.mark.parametrize("entry", entries("heads"))
-def test_head(entry):
-    head = entry.item
-    assert isinstance(head, Head) and head.name == entry.name and head.label
-    assert entry.package and entry.plugin
+@pytest.mark.each_plugin("heads")
+def test_head(plugin_entry, reg):
+    head = plugin_entry.item
+    assert isinstance(head, Head) and head.name == plugin_entry.name and head.label
+    assert plugin_entry.package and plugin_entry.plugin
     assert np.all(head.mins <= head.neutral) and np.all(head.neutral <= head.maxs)
     assert head.learned, "a head must learn at least one actuator"
-    assert head.transport_kind in REG.transports, f"unknown transport {head.transport_kind!r}"
-    assert REG.transports.get(head.transport_kind).validate(head.transport, head) == []
+    assert head.transport_kind in reg.transports, f"unknown transport {head.transport_kind!r}"
+    assert reg.transports.get(head.transport_kind).validate(head.transport, head) == []
     again = head_from_dict(head.to_dict())
     assert again.actuators == head.actuators
 
 
-def _head_for(kind: str) -> Head:
-    for head in REG.heads:
+def _head_for(kind: str, reg: Registries) -> Head:
+    for head in reg.heads:
         if head.transport_kind == kind:
             return head
     return parse_head(f"""
@@ -55,11 +61,11 @@ learn = true
 """)
 
 
-@pytest.mark.parametrize("entry", entries("transports"))
-def test_transport_clamps_and_closes(entry):
-    kind = entry.item
+@pytest.mark.each_plugin("transports")
+def test_transport_clamps_and_closes(plugin_entry, reg):
+    kind = plugin_entry.item
     assert isinstance(kind, TransportKind) and kind.description
-    head = _head_for(kind.name)
+    head = _head_for(kind.name, reg)
     port = "loop://" if kind.needs_port else None
     transport = kind.open(head, port=port)
     try:
@@ -75,16 +81,16 @@ def test_transport_clamps_and_closes(entry):
     assert transport.closed
 
 
-@pytest.mark.parametrize("entry", entries("frame_sources"))
-def test_frame_source_kind(entry):
-    kind = entry.item
+@pytest.mark.each_plugin("frame_sources")
+def test_frame_source_kind(plugin_entry):
+    kind = plugin_entry.item
     assert isinstance(kind, FrameSourceKind) and kind.description
     assert kind.accepts("no-such-camera-spec-\u2603.xyz") is False
 
 
-@pytest.mark.parametrize("entry", entries("extractors"))
-def test_extractor_survives_a_frame_without_a_face(entry):
-    kind = entry.item
+@pytest.mark.each_plugin("extractors")
+def test_extractor_survives_a_frame_without_a_face(plugin_entry):
+    kind = plugin_entry.item
     assert isinstance(kind, ExtractorKind) and kind.description
     missing = kind.available()
     if missing is not None:
@@ -100,9 +106,9 @@ def test_extractor_survives_a_frame_without_a_face(entry):
     extractor.close()
 
 
-@pytest.mark.parametrize("entry", entries("regressors"))
-def test_regressor_fits_multi_output_deterministically(entry):
-    kind = entry.item
+@pytest.mark.each_plugin("regressors")
+def test_regressor_fits_multi_output_deterministically(plugin_entry):
+    kind = plugin_entry.item
     assert isinstance(kind, RegressorKind) and kind.description
     rng = np.random.default_rng(1)
     X = rng.normal(size=(60, 8))

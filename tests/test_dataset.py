@@ -10,11 +10,11 @@ from faceapp.util.clock import VirtualClock
 from faceapp.data.dataset import Dataset, format_value
 from faceapp.util.errors import UserError
 from faceapp.plugins import build_registries
-from faceapp.data.recorder import Recording, RecordSettings
+from faceapp.data.record import Recording, RecordSettings
 from faceapp.data.schedule import ScheduleParams, make_schedule
 from faceapp.hardware.transport import NullTransport
 
-from test_record import PoseCamera
+from helpers import PoseCamera
 
 
 @pytest.fixture(scope="module")

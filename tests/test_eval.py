@@ -7,9 +7,9 @@ import json
 
 import numpy as np
 import pytest
-from test_learn_data import write_synthetic_dataset
+from synthetic_dataset import write_synthetic_dataset
 
-from faceapp.learn import evaluation
+from faceapp.learn import evaluation, report
 from faceapp.cli import cmd_learn, main
 
 
@@ -21,7 +21,7 @@ def dataset(tmp_path_factory):
 @pytest.fixture(scope="module")
 def evaluated(dataset, tmp_path_factory):
     """One evaluation through the code path of `faceapp evaluate` (the report written too)."""
-    return cmd_learn.evaluate_to_folder(str(dataset), str(tmp_path_factory.mktemp("rep") / "report"), seed=0)
+    return cmd_learn.evaluate_with_progress(str(dataset), str(tmp_path_factory.mktemp("rep") / "report"), seed=0)
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +70,7 @@ def test_evaluation_is_deterministic(dataset, ev):
 
 
 def test_table_shows_the_papers_figures_beside_ours(ev):
-    lines = evaluation.table_lines(ev)
+    lines = report.table_lines(ev)
     text = "\n".join(lines)
     assert lines[0].startswith("Act.") and "AUs + MLP" in lines[0] and "ours (appearance)" in lines[0]
     row = next(line for line in lines if line.startswith("1 upper eyelid down"))
@@ -124,7 +124,7 @@ def test_evaluate_cli_json_is_keyed_by_configuration_and_actuator(dataset, tmp_p
 def test_evaluate_prints_the_table_and_the_verdicts(evaluated, capsys):
     cmd_learn.evaluation_output(*evaluated)
     text = capsys.readouterr().out
-    assert "\n".join(evaluation.table_lines(evaluated[0])) in text
+    assert "\n".join(report.table_lines(evaluated[0])) in text
     assert "every configuration beats the mean baseline" in text
     assert "% of its mean RMSE" in text and "AU10" in text
     assert f"report: {evaluated[1]['md']}" in text
@@ -136,7 +136,7 @@ def test_evaluate_bad_input(dataset, tmp_path, capsys):
     assert main(["evaluate", str(dataset), "--extractor", "dlib68"]) == 2
     assert "faceapp extract" in capsys.readouterr().err
     assert main(["evaluate", str(dataset), "--test-fraction", "0"]) == 2
-    assert "--test-fraction" in capsys.readouterr().err
+    assert "test fraction must be between 0 and 1" in capsys.readouterr().err
 
 
 def test_without_frames_the_papers_configurations_still_run(tmp_path):
@@ -149,4 +149,4 @@ def test_without_frames_the_papers_configurations_still_run(tmp_path):
     assert [r.config.key for r in ev.results] == ["aus+lr", "mean"]
     assert ev.notes == ["ours (appearance) left out: no appearance features"]
     assert ev.to_dict()["ours_vs_distances_pca27"] is None
-    assert "ours (appearance) left out" in "\n".join(evaluation.verdict_lines(ev))
+    assert "ours (appearance) left out" in "\n".join(report.verdict_lines(ev))

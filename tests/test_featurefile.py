@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from faceapp.util.errors import UserError
-from faceapp.data.featurefile import (AU_COLUMNS, COLUMNS, FeatureAppender, FeatureTable, describe_columns,
-                                 parse_features, read_features, write_features)
+from faceapp.data.featurecolumns import AU_COLUMNS, COLUMNS, describe_columns
+from faceapp.data.featurefile import FeatureTable, parse_features, read_features
+from faceapp.data.featurewriter import FeatureAppender, write_features
 from faceapp.data.observation import AU_NAMES, Observation
 
 DATA = Path(__file__).parent / "data" / "features"

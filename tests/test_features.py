@@ -114,3 +114,31 @@ def test_openface_pose_convention_matches_our_rotation(shared_data):
     tilt_frontal = np.abs(frontal[:, 36, 1] - frontal[:, 45, 1]).max()
     assert tilt_raw > 25 and tilt_frontal < 5
     assert frontal.var(axis=0).mean() < 0.4 * raw.var(axis=0).mean()
+
+
+def test_feature_kinds_come_from_the_registry(rng):
+    """The built-in kinds are registered through the ``faceapp_features`` entry point like a plugin's,
+    and each one honours the FeatureKind interface the training and model-file code rely on."""
+    from faceapp.features.appearance import AppearanceKind
+    from faceapp.plugins import registries
+
+    reg = registries().feature_kinds
+    assert reg.names() == ["aus", "landmarks", "distances", "appearance"]
+    assert all(e.plugin == "faceapp_features" and e.package == "faceapp" for e in reg.entries())
+    obs = [_posed(rng)[0] for _ in range(3)] + [Observation.failed()]
+    table = FeatureTable.from_observations(obs)
+    for kind in reg:
+        assert isinstance(kind, F.FeatureKind) and kind.name and kind.description, kind
+        assert isinstance(kind.transfers, bool) and isinstance(kind.needs_image, bool)
+        if kind.needs_image:
+            continue
+        state = kind.load_state(kind.save_state(None))
+        x = kind.from_table(table, state)
+        assert x.shape == (4, len(kind.columns(state)))
+        np.testing.assert_array_equal(kind.from_observation(obs[0], state), x[0])
+        assert np.isnan(kind.from_observation(obs[3], state)).all()
+    assert [k.name for k in reg if not k.transfers] == ["appearance"]
+    app = reg.get("appearance")
+    assert isinstance(app, AppearanceKind) and app.needs_image
+    with pytest.raises(UserError, match="need the dataset's frames"):
+        app.from_table(table, None)

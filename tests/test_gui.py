@@ -13,6 +13,7 @@ from importlib.resources import files
 import numpy as np
 import pytest
 
+pytest.importorskip("PySide6")   # the GUI tests skip where Qt (or pytest-qt) is not installed
 pytest.importorskip("pytestqt")
 
 from PySide6.QtCore import Qt, QTimer  # noqa: E402
@@ -88,6 +89,17 @@ def test_spin_box_moves_slider_and_head(qtbot):
     row.spin.setValue(77)
     qtbot.waitUntil(lambda: sent(w, "lips_open") == 77.0, timeout=3000)
     assert row.slider.value() == 77
+
+
+def test_the_window_follows_its_qt_free_session_model(qtbot):
+    """Whatever changes the model (a future mirror loop, a script) shows in the sliders and the
+    messages: the Qt session only bridges the model's events to signals."""
+    w = make_window(qtbot)
+    w.session.model.set_value("lips_open", 42)
+    assert w.actuators.rows["lips_open"].spin.value() == 42
+    qtbot.waitUntil(lambda: sent(w, "lips_open") == 42.0, timeout=3000)
+    w.session.model.note("warning", "from the model")
+    assert w.messages.texts("warning")[-1].endswith("from the model")
 
 
 def test_linked_sliders_follow_each_other(qtbot):
@@ -258,7 +270,12 @@ def test_head_picker_switches_head_and_rebuilds_sliders(qtbot, tmp_path):
     w.head_picker.combo.setCurrentIndex([h.name for h in w.head_picker._heads].index("auflem-prototype"))
     assert w.session.head.name == "auflem-prototype"
     assert set(w.actuators.rows) == set(w.session.head.names)
-    assert not w.session.link.is_open or w.session.link.transport.head.name == "auflem-prototype"
+
+    def old_link_closed() -> bool:   # the link closes the old head's transport on its own thread
+        t = w.session.link.transport
+        return t is None or t.closed or t.head.name == "auflem-prototype"
+
+    qtbot.waitUntil(old_link_closed, timeout=3000)
 
     mine = tmp_path / "my-head.toml"
     text = files("faceapp_head_auflem").joinpath("head.toml").read_text(encoding="utf-8")

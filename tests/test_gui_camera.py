@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
+pytest.importorskip("PySide6")   # the GUI tests skip where Qt (or pytest-qt) is not installed
 pytest.importorskip("pytestqt")
 
 from PySide6.QtCore import QTimer  # noqa: E402

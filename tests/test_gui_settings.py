@@ -52,3 +52,9 @@ def test_gui_command_without_display_says_what_to_do(monkeypatch, capsys):
 def test_gui_command_unknown_head(tmp_path, capsys):
     assert main(["gui", "--head", "unknown-head", "--screenshot", str(tmp_path / "x.png")]) == 2
     assert "unknown head" in capsys.readouterr().err
+
+
+def test_gui_command_without_qt_says_what_to_install(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "PySide6.QtWidgets", None)   # import fails as if not installed
+    assert main(["gui", "--head", "alab-android", "--screenshot", str(tmp_path / "x.png")]) == 2
+    assert "install PySide6" in capsys.readouterr().err

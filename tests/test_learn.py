@@ -5,7 +5,7 @@ import csv
 
 import numpy as np
 import pytest
-from test_learn_data import random_hold_truth, write_synthetic_dataset
+from synthetic_dataset import random_hold_truth, write_synthetic_dataset
 
 from faceapp.features import kinds as feat
 from faceapp.learn import training as learning
@@ -37,7 +37,7 @@ def test_split_keeps_every_hold_on_one_side():
 
 
 def test_split_refuses_bad_fraction_and_too_few_holds():
-    with pytest.raises(UserError, match="test-fraction"):
+    with pytest.raises(UserError, match="test fraction"):
         learning.split_by_hold(np.arange(10), test_fraction=1.0)
     with pytest.raises(UserError, match="at least 2 holds"):
         learning.split_by_hold(np.zeros(5, dtype=int))
@@ -63,6 +63,17 @@ def test_training_data_is_random_holds_averaged(dataset):
         ok = np.isfinite(frames[rows]).all(axis=1)
         np.testing.assert_allclose(data["distances"].X[i], frames[rows][ok].mean(axis=0))
     assert data["distances"].X.shape[1] == 2278 and data["landmarks"].X.shape[1] == 204
+
+
+def test_unknown_feature_kind_lists_the_registered_ones(dataset):
+    with pytest.raises(UserError, match="unknown feature kind 'pixels'; known: appearance, aus, distances, landmarks"):
+        learning.load_training_data(dataset, kinds=("pixels",))
+
+
+def test_appearance_needs_the_frames(dataset):
+    """The synthetic dataset here was written without frame files: the kind says what is missing."""
+    with pytest.raises(UserError, match="frame file .* is missing; the appearance features need the dataset's frames"):
+        learning.load_training_data(dataset, kinds=("appearance",))
 
 
 def test_holds_without_a_face_are_dropped_and_counted(tmp_path):
@@ -100,7 +111,7 @@ def test_incomplete_feature_file_is_refused(tmp_path):
 
 
 def test_common_holds_line_kinds_up():
-    from test_learn_data import alab_head
+    from synthetic_dataset import alab_head
 
     head = alab_head()
     k = len(head.learned_names)
@@ -140,7 +151,7 @@ def test_every_regressor_learns_the_synthetic_face(dataset, model, pca):
 
 def test_fit_model_checks_pca_and_model_names(dataset):
     d = learning.load_training_data(dataset, kinds=("aus",))["aus"]
-    with pytest.raises(UserError, match="--pca 40"):
+    with pytest.raises(UserError, match="PCA dimensions must be between 1 and .*got 40"):
         learning.fit_model("linear", d.X, d.Y, pca=40)
     with pytest.raises(UserError, match="unknown regressor 'nope'"):
         learning.fit_model("nope", d.X, d.Y)

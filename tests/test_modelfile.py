@@ -13,12 +13,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_learn_data import write_synthetic_dataset
+from synthetic_dataset import write_synthetic_dataset
+from helpers import make_distribution
 
+from faceapp.features import appearance
 from faceapp.learn import training as learning
 from faceapp.cli import main
 from faceapp.util.errors import UserError
-from faceapp.learn.modelfile import MANIFEST, PIPELINE, load_model, read_manifest, save_model
+from faceapp import plugins
+from faceapp.learn.modelfile import MANIFEST, PIPELINE, allowed_types, load_model, read_manifest, save_model
 
 
 @pytest.fixture(scope="module")
@@ -201,7 +204,7 @@ def test_appearance_model_keeps_what_a_live_frame_needs(dataset, tmp_path):
     out = tmp_path / "app.faceapp"
     assert main(["train", str(dataset), "--features", "appearance", "--model", "ridge", "--out", str(out)]) == 0
     m = load_model(out)
-    spec = learning.AppearanceSpec.from_dict(m.meta["feature_params"])
+    spec = appearance.AppearanceSpec.from_dict(m.meta["feature_params"])
     assert m.feature_kind == "appearance" and m.meta["n_features"] == spec.size ** 2
     ds = Dataset.open(dataset)
     table = learning.read_feature_table(ds, "sim")
@@ -209,7 +212,7 @@ def test_appearance_model_keeps_what_a_live_frame_needs(dataset, tmp_path):
     live = []
     for r in hold.rows:
         bgr = cv2.imread(str(ds.frame_path(r)))  # a colour frame, as a camera gives
-        live.append(learning.appearance_vector(learning.appearance_gray(bgr), table.landmarks_2d[r], spec))
+        live.append(appearance.appearance_vector(appearance.appearance_gray(bgr), table.landmarks_2d[r], spec))
     x_live = np.mean(live, axis=0)
     d = learning.load_training_data(dataset, kinds=("appearance",))["appearance"]
     x_train = d.X[list(d.holds).index(hold.step)]
@@ -278,3 +281,138 @@ def test_save_model_under_a_regular_file_is_a_user_error(tmp_path):
     blocker.write_bytes(b"x")
     with pytest.raises(UserError, match="cannot write model file"):
         save_model(blocker / "m.faceapp", LinearRegression(), {})
+
+
+LAB_PLUGIN = '''
+"""A lab's own feature kind (with fitted state) and regressor (with a class skops does not trust)."""
+import numpy as np
+from sklearn.base import BaseEstimator, RegressorMixin
+
+import faceapp
+from faceapp.features.kinds import FeatureKind
+from faceapp.features.landmarks import MOUTH, OUTER_EYE_CORNERS
+from faceapp.learn.regressor import RegressorKind
+
+
+class MouthShape(FeatureKind):
+    """Mouth landmarks relative to the eyes, in units of the dataset's mean inter-ocular distance."""
+
+    name = "mouth-shape"
+    description = "mouth landmarks in units of the dataset's inter-ocular distance"
+
+    def fit(self, ds, table):
+        lm = table.landmarks_3d[table.success]
+        a, b = OUTER_EYE_CORNERS
+        return float(np.linalg.norm(lm[:, a] - lm[:, b], axis=1).mean())
+
+    def save_state(self, state):
+        return {"iod": state}
+
+    def load_state(self, saved):
+        return float(saved["iod"])
+
+    def columns(self, state):
+        return [f"m{i}_{c}" for i in MOUTH for c in "xyz"]
+
+    def _vectors(self, lm, ok, iod):
+        eyes = lm[:, list(OUTER_EYE_CORNERS)].mean(axis=1, keepdims=True)
+        rel = ((lm[:, list(MOUTH)] - eyes) / iod).reshape(len(lm), -1)
+        return np.where(np.asarray(ok)[:, None], rel, np.nan)
+
+    def from_table(self, table, state, frames=None):
+        return self._vectors(table.landmarks_3d, table.success, state)
+
+    def from_observation(self, observation, state, image=None):
+        lm = np.asarray(observation.landmarks_3d, dtype=float)[None]
+        return self._vectors(lm, [bool(observation.success)], state)[0]
+
+
+class ShrunkLeastSquares(RegressorMixin, BaseEstimator):
+    """Least squares with the slopes shrunk towards zero: the lab's own estimator class."""
+
+    def __init__(self, shrink=0.1):
+        self.shrink = shrink
+
+    def fit(self, X, Y):
+        X, Y = np.asarray(X, float), np.asarray(Y, float)
+        self.x_mean_, self.y_mean_ = X.mean(axis=0), Y.mean(axis=0)
+        coef, *_ = np.linalg.lstsq(X - self.x_mean_, Y - self.y_mean_, rcond=None)
+        self.coef_ = (1.0 - self.shrink) * coef
+        return self
+
+    def predict(self, X):
+        return (np.asarray(X, float) - self.x_mean_) @ self.coef_ + self.y_mean_
+
+
+@faceapp.hookimpl
+def faceapp_feature_kinds():
+    return [MouthShape()]
+
+
+@faceapp.hookimpl
+def faceapp_regressors():
+    return [RegressorKind("shrunk", "least squares, slopes shrunk by 10%",
+                          lambda pca=None, seed=0: ShrunkLeastSquares(),
+                          skops_types=("labmodels_plugin.ShrunkLeastSquares",))]
+'''
+
+
+def test_third_party_feature_kind_and_regressor_round_trip(dataset, tmp_path, monkeypatch):
+    """A plugin's feature kind (with fitted state) and regressor (with a type skops does not trust
+    by default) train, save, load and predict live through a model file, with no core edit; without
+    the plugin the same file is refused before anything is built."""
+    from faceapp.data.dataset import Dataset
+    from faceapp.data.observation import Observation
+
+    make_distribution(tmp_path / "site", "labmodels", "labmodels_plugin", LAB_PLUGIN)
+    monkeypatch.syspath_prepend(str(tmp_path / "site"))
+    plugins.set_registries(None)
+    assert "labmodels_plugin.ShrunkLeastSquares" in allowed_types()
+    estimator, meta = learning.train_model(dataset, "mouth-shape", "shrunk")
+    path = save_model(tmp_path / "lab.faceapp", estimator, meta)
+
+    m = load_model(path)
+    assert type(m.estimator).__name__ == "ShrunkLeastSquares"
+    assert m.feature_kind == "mouth-shape" and m.meta["model"] == "shrunk" and m.transfers
+    iod = m.meta["feature_params"]["iod"]
+    assert set(m.meta["feature_params"]) == {"iod"} and iod > 0
+    assert m.meta["n_features"] == len(m.meta["feature_names"]) == 60
+    # Live use: observations in, the kind rebuilt from the registry with its saved state.
+    ds = Dataset.open(dataset)
+    table = learning.read_feature_table(ds, "sim")
+    hold = ds.holds(kinds=("random",))[2]
+    obs = table.rows(hold.rows).observations()
+    x = np.mean([m.features(o) for o in obs], axis=0)
+    d = learning.load_training_data(dataset, kinds=("mouth-shape",))["mouth-shape"]
+    np.testing.assert_allclose(x, d.X[list(d.holds).index(hold.step)], rtol=1e-10)
+    np.testing.assert_allclose(m.predict(x), estimator.predict(x[None])[0])
+    assert list(m.actuator_values(obs[0])) == m.actuators
+    assert m.actuator_values(Observation.failed()) is None
+
+    monkeypatch.setenv("FACEAPP_DISABLE_PLUGINS", "labmodels_plugin")
+    plugins.set_registries(None)
+    with pytest.raises(UserError, match="not on faceapp's allow-list: labmodels_plugin.ShrunkLeastSquares"):
+        load_model(path)
+
+
+def test_model_of_an_uninstalled_feature_kind_says_so(model_file, tmp_path):
+    other = _rewrite(model_file, tmp_path / "other.faceapp",
+                     manifest=lambda m: {**m, "meta": {**m["meta"], "feature_kind": "thermal"}})
+    from faceapp.data.observation import Observation
+
+    with pytest.raises(UserError, match="feature kind 'thermal', which no installed plugin provides"):
+        load_model(other).features(Observation.failed())
+
+
+def test_every_regressor_declares_the_types_its_models_need():
+    """What skops would refuse for a fitted model of each registered kind is what the kind declares,
+    so every built-in model file loads and the allow-list holds nothing unused."""
+    import skops.io as sio
+
+    rng = np.random.default_rng(0)
+    X, Y = rng.normal(size=(40, 6)), rng.normal(size=(40, 2))
+    for kind in plugins.registries().regressors:
+        fitted = learning.fit_model(kind.name, X, Y, pca=3).estimator
+        untrusted = set(sio.get_untrusted_types(data=sio.dumps(fitted)))
+        assert untrusted <= set(kind.skops_types), (kind.name, untrusted - set(kind.skops_types))
+    assert allowed_types() == {t for k in plugins.registries().regressors for t in k.skops_types}

@@ -10,63 +10,19 @@ import cv2
 import numpy as np
 import pytest
 
-from faceapp.hardware.camera import Frame, FrameSource
 from faceapp.util.clock import VirtualClock
 from faceapp.data.dataset import Dataset
 from faceapp.util.errors import UserError
 from faceapp.data.featurefile import read_features
 from faceapp.data.observation import Observation
 from faceapp.plugins import build_registries
-from faceapp.data.recorder import Recording, RecordSettings
+from faceapp.data.record import Recording, RecordSettings
 from faceapp.data.schedule import ScheduleParams, make_schedule
 from faceapp.hardware.transport import NullTransport
+from helpers import BAND, PoseCamera
 
-BAND = 16  # pixels per actuator band
 
 
-class PoseCamera(FrameSource):
-    """Films the transport: actuator i is a grey band of value last_sent[i].  ``stale`` frames sit
-    in a driver-like buffer (a read returns the frame taken ``stale`` reads ago) until ``flush``."""
-
-    kind = "pose"
-
-    def __init__(self, transport, stale: int = 0, honour_flush: bool = True, truth: bool = False,
-                 fail_at: int | None = None):
-        self.transport = transport
-        self.clock = transport.clock
-        self.fps = 30.0
-        self.stale = stale
-        self.honour_flush = honour_flush
-        self.truth = truth
-        self.fail_at = fail_at
-        self.buffer: list[tuple[np.ndarray, np.ndarray]] = []
-        self.reads = 0
-
-    def _shoot(self) -> tuple[np.ndarray, np.ndarray]:
-        v = self.transport.last_sent
-        v = self.transport.head.neutral if v is None else v
-        img = np.zeros((48, len(v) * BAND, 3), np.uint8)
-        img[:] = np.repeat(v.astype(np.uint8), BAND)[None, :, None]
-        return img, v.copy()
-
-    def read(self) -> Frame | None:
-        if self.fail_at is not None and self.reads == self.fail_at:
-            raise RuntimeError("camera crashed")
-        self.clock.sleep(1.0 / self.fps)
-        self.buffer.append(self._shoot())
-        img, v = self.buffer.pop(0) if len(self.buffer) > self.stale else self.buffer[0]
-        self.reads += 1
-        truth = None
-        if self.truth:  # landmarks that encode the filmed pose, so features/sim.csv can be checked
-            lm = np.zeros((68, 2))
-            lm[: len(v), 0] = v
-            truth = Observation(success=True, confidence=1.0, landmarks_2d=lm, landmarks_3d=np.zeros((68, 3)),
-                                pose_t=np.zeros(3), pose_r=np.zeros(3), aus=np.zeros(17))
-        return Frame(img, self.clock.now(), self.reads - 1, truth=truth)
-
-    def flush(self) -> None:
-        if self.honour_flush:
-            self.buffer.clear()
 
 
 def filmed_values(path: Path, n: int) -> np.ndarray:
@@ -248,7 +204,7 @@ def test_existing_dataset_is_refused_and_untouched(head, tmp_path):
     out = tmp_path / "d"
     record(head, out, n=1)
     before = digest(out)
-    with pytest.raises(UserError, match=r"already holds a dataset \(status complete\).*--resume"):
+    with pytest.raises(UserError, match=r"already holds a dataset \(status complete\).*Resume it"):
         Recording.create(out, head, settings(1), camera={"spec": "pose"})
     assert digest(out) == before
     other = tmp_path / "other"
@@ -305,8 +261,9 @@ def test_one_writer_per_dataset(head, tmp_path):
 def test_truth_rows_are_exactly_what_featurefile_writes():
     import dataclasses
 
-    from faceapp.data.featurefile import FeatureTable, format_rows
-    from faceapp.data.recorder import round_truth, truth_line
+    from faceapp.data.featurefile import FeatureTable
+    from faceapp.data.featurewriter import format_rows
+    from faceapp.data.record import round_truth, truth_line
 
     rng = np.random.default_rng(4)
     ok = Observation(success=True, confidence=0.93, landmarks_2d=rng.normal(300, 50, (68, 2)),

@@ -17,7 +17,7 @@ import pytest
 from faceapp.data.dataset import Dataset
 from faceapp.data.featurefile import read_features
 from faceapp.plugins import build_registries
-from faceapp.data.recorder import Recording, RecordSettings
+from faceapp.data.record import Recording, RecordSettings
 from faceapp.hardware.rig import open_camera, open_transport
 from faceapp.data.schedule import ScheduleParams, make_schedule
 

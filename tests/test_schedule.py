@@ -128,11 +128,26 @@ neutral = 5
 
 
 def test_bad_parameters_are_user_errors(alab):
-    for kw, flag in [({"random_frames": 0}, "--random-frames"), ({"neutral_ratio": 1.0}, "--neutral-ratio"),
-                     ({"interp_steps": -1}, "--interp-steps"), ({"hold_frames": 0}, "--hold-frames"),
-                     ({"sampler": "halton"}, "--sampler")]:
-        with pytest.raises(UserError, match=flag):
+    """Messages name the parameter as declared (label, unit), not a command-line flag."""
+    for kw, message in [({"random_frames": 0}, "random poses must be >= 1, got 0"),
+                        ({"neutral_ratio": 1.0}, "neutral ratio must be < 1, got 1"),
+                        ({"interp_steps": -1}, "interpolation steps must be >= 0 frames, got -1"),
+                        ({"hold_frames": 0}, "hold length must be >= 1 frames, got 0"),
+                        ({"seed": 1.5}, "seed must be an integer, got 1.5"),
+                        ({"sampler": "halton"}, "sampler must be one of uniform, sobol, got 'halton'")]:
+        with pytest.raises(UserError) as err:
             make_schedule(alab, **kw)
+        assert str(err.value) == message
+        assert "--" not in str(err.value)
+
+
+def test_schedule_params_take_their_defaults_from_the_declarations():
+    from faceapp.data.schedule import SCHEDULE_PARAMS
+
+    params = ScheduleParams()
+    assert {p.name: getattr(params, p.name) for p in SCHEDULE_PARAMS} == {
+        "random_frames": 500, "neutral_ratio": 0.75, "interp_steps": 4, "hold_frames": 7, "seed": 0,
+        "sampler": "uniform"}
 
 
 def test_head_without_learned_actuators_is_refused():

@@ -90,7 +90,7 @@ def test_first_send_goes_out_at_once_then_only_the_newest_pose(head, clock):
     assert t.log[1][0] == pytest.approx(0.1)
     clock.advance(1.0)
     assert len(t.log) == 2                      # nothing left to send
-    assert t.requests == 4 and t.writes == 2
+    assert t.requests == 4 and t.writes == 2 and t.coalesced == 2
     assert t.last_sent.tolist() == [4, 0, 0.96]
 
 
@@ -215,7 +215,7 @@ def test_serial_settings_defaults_and_values():
 
 
 @pytest.mark.parametrize("url, words", [
-    ("", ["no serial port given", "--port"]),
+    ("", ["no serial port given", "[transport] port"]),
     ("/dev/ttyNOPE", ["/dev/ttyNOPE", "does not exist"]),
     ("/dev/null", ["cannot open serial port '/dev/null'"]),
     ("nope://x", ["cannot open serial port 'nope://x'", "nope"]),

@@ -47,7 +47,7 @@ def _appearance_row(quick: bool) -> dict:
     """Decode a 640x480 JPEG at half size and cut the aligned appearance crop (per frame)."""
     import cv2
 
-    from faceapp.learn.training import APPEARANCE_ANCHORS, AppearanceSpec, appearance_vector
+    from faceapp.features.appearance import APPEARANCE_ANCHORS, AppearanceSpec, appearance_vector
 
     rng = np.random.default_rng(1)
     img = cv2.GaussianBlur(rng.integers(0, 256, (480, 640, 3), dtype=np.uint8), (0, 0), 3)

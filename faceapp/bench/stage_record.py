@@ -102,7 +102,7 @@ def _folder_split(out: Path) -> dict[str, int]:
 
 def run(quick: bool = False) -> list[dict]:
     from faceapp.util.clock import VirtualClock
-    from faceapp.data.recorder import Recording, RecordSettings, encode_image, truth_line
+    from faceapp.data.record import Recording, RecordSettings, encode_image, truth_line
     from faceapp.data.schedule import ScheduleParams
     from faceapp.hardware.transport import NullTransport
 

@@ -13,7 +13,7 @@ import sys
 from typing import Sequence
 
 from faceapp import __version__
-from faceapp.util.errors import UserError
+from faceapp.util.errors import OutputExistsError, UserError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -38,7 +38,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         code = args.func(args)
     except UserError as exc:
-        print(f"faceapp: error: {exc}", file=sys.stderr)
+        hint = " (pass --force to replace it)" if isinstance(exc, OutputExistsError) else ""
+        print(f"faceapp: error: {exc}{hint}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
         print("faceapp: interrupted", file=sys.stderr)

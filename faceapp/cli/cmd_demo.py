@@ -95,6 +95,7 @@ def _run(args: argparse.Namespace):
     """The four steps; an exit code if one failed, else ``(evaluation, report paths, timings, total)``."""
     from faceapp.cli import main as cli_main
     from faceapp.data.dataset import Dataset
+    from faceapp.data.record import RecordSettings, resume_conflicts
     from faceapp.learn.training import MIN_HOLDS
 
     if args.random_frames < MIN_HOLDS:
@@ -118,10 +119,12 @@ def _run(args: argparse.Namespace):
     t = time.perf_counter()
     if dataset.exists():
         ds = Dataset.open(dataset)
-        stored = ds.protocol.get("random_frames")
-        if stored is not None and (int(stored) != args.random_frames or ds.seed != args.seed):
-            raise UserError(f"{dataset} was recorded with --random-frames {stored} --seed {ds.seed}, not "
-                            f"{args.random_frames} and {args.seed}; give those or choose another --out")
+        # the recording's own rule: a resumed or reused dataset keeps the protocol it was recorded with
+        if resume_conflicts(RecordSettings.from_meta(ds.meta), {"random_frames": args.random_frames,
+                                                                "seed": args.seed}):
+            raise UserError(f"{dataset} was recorded with --random-frames {ds.protocol.get('random_frames')} "
+                            f"--seed {ds.seed}, not {args.random_frames} and {args.seed}; give those or choose "
+                            "another --out")
         if ds.complete:
             _stage(1, f"recording: reusing the complete recording in {dataset}")
         else:
@@ -156,7 +159,7 @@ def _run(args: argparse.Namespace):
     # 4. evaluate
     t = time.perf_counter()
     _stage(4, "the paper's configurations, the baseline and ours")
-    ev, paths = cmd_learn.evaluate_to_folder(str(dataset), str(report), extractor=EXTRACTOR, seed=args.seed,
-                                               analysis_png="correlation.png")
+    ev, paths = cmd_learn.evaluate_with_progress(str(dataset), str(report), extractor=EXTRACTOR, seed=args.seed,
+                                                 analysis_png="correlation.png")
     timings["evaluate"] = time.perf_counter() - t
     return ev, paths, timings, time.perf_counter() - t0

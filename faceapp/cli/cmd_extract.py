@@ -4,23 +4,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
-from typing import Any, Sequence
 
-import cv2
-import numpy as np
-
-from faceapp.hardware.camera import Frame
+from faceapp.cli.common import ProgressLine, load, print_json
 from faceapp.data.dataset import Dataset
-from faceapp.util.errors import UserError
-from faceapp.features.extraction import extract_dataset, extractor_kind
-from faceapp.util.files import check_out_file
-from faceapp.data.featurefile import GROUP_LABELS, GROUPS, FeatureTable, read_features, write_features
-from faceapp.data.observation import Observation
-from faceapp.util.progress import Progress
-from faceapp.cli.common import load, print_json
+from faceapp.data.featurecolumns import GROUP_LABELS
+from faceapp.features.extraction import extract_dataset
+from faceapp.features.inputs import extract_file
 
-IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm"}
 DEFAULT_EXTRACTOR = "dlib68"
 
 
@@ -91,119 +81,19 @@ def run_extract(args: argparse.Namespace) -> int:
 # -- extract-file INPUT -----------------------------------------------------------------------------
 
 def run_extract_file(args: argparse.Namespace) -> int:
-    src = Path(args.input)
-    if not src.exists():
-        raise UserError(f"input {src} does not exist")
-    out = Path(args.out) if args.out else None
-    if out is not None:
-        if out.exists() and out.resolve() == src.resolve():
-            raise UserError(f"--out {out} is the input file; choose another name")
-        check_out_file(out, args.force, example="features.csv")
-    reg = load()
-    reg.extractors.get(args.extractor)  # unknown names fail here, listing the known ones
-    source: FeatureTable | list[Observation]
-    if src.is_file() and src.suffix.lower() == ".csv":
-        if args.extractor != "openface":
-            raise UserError(f"{src} is a CSV file: only --extractor openface reads feature CSV files "
-                            "(OpenFace 2.x output or a faceapp feature file)")
-        source = read_features(src)
-        kind_name, note = "csv", None
-    else:
-        ex = extractor_kind(args.extractor, reg).create()
-        note = getattr(ex, "aus_note", None)
-        source, kind_name = _extract_media(ex, src, args.quiet)
-    summary = summarize(source, src, args.extractor, kind_name)
-    # An extractor whose AU values are not measured the OpenFace way says so in ``aus_note``.
-    summary["aus_are_estimates"] = bool(note and "aus" in summary["groups"])
-    summary["aus_note"] = note if summary["aus_are_estimates"] else None
-    if out is not None:
-        write_features(out, source)
-        summary["out"] = str(out)
+    progress = ProgressLine("extract", enabled=not args.quiet)
+    try:
+        result = extract_file(args.input, args.extractor, out=args.out, overwrite=args.force, reg=load(),
+                              on_progress=progress)
+    finally:
+        progress.close()
     if args.json:
-        print_json(summary)
+        print_json(result.to_dict())
         return 0
-    groups = ", ".join(GROUP_LABELS[g] for g in summary["groups"]) or "none"
-    print(f"{src}: {summary['frames']} frames, {summary['frames_with_face']} with a face; groups: {groups}")
-    if summary["aus_are_estimates"]:
-        print(f"  {note}")
-    if out is not None:
-        print(f"  wrote {out}")
+    groups = ", ".join(GROUP_LABELS[g] for g in result.groups) or "none"
+    print(f"{result.input}: {result.frames} frames, {result.frames_with_face} with a face; groups: {groups}")
+    if result.aus_are_estimates:
+        print(f"  {result.extractor_note}")
+    if result.out is not None:
+        print(f"  wrote {result.out}")
     return 0
-
-
-def _extract_media(ex: Any, src: Path, quiet: bool) -> tuple[list[Observation], str]:
-    try:
-        if src.is_dir():
-            paths = sorted(p for p in src.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-            if not paths:
-                raise UserError(f"{src} holds no images ({', '.join(sorted(IMAGE_SUFFIXES))})")
-            if hasattr(ex, "extract_files"):
-                return ex.extract_files(paths), "folder"
-            return [_extract_image(ex, p, i) for i, p in enumerate(_progress(paths, quiet))], "folder"
-        if src.suffix.lower() in IMAGE_SUFFIXES:
-            return [_extract_image(ex, src, 0)], "image"
-        if hasattr(ex, "extract_video"):   # an extractor with its own video reader (OpenFace)
-            return ex.extract_video(src), "video"
-        return _extract_video(ex, src, quiet), "video"
-    finally:
-        ex.close()
-
-
-def _extract_image(ex: Any, path: Path, index: int) -> Observation:
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise UserError(f"cannot read image {path} (not an image OpenCV can decode)")
-    if img.dtype == np.uint16:
-        img = (img >> 8).astype(np.uint8)
-    return ex.extract(Frame(img, t=0.0, index=index))
-
-
-def _progress(items: Sequence[Path], quiet: bool):
-    with Progress(total=len(items), label="extract", enabled=not quiet) as prog:
-        for i, item in enumerate(items):
-            yield item
-            prog.set(i + 1)
-
-
-def _extract_video(ex: Any, path: Path, quiet: bool) -> list[Observation]:
-    cap = cv2.VideoCapture(str(path))
-    if not cap.isOpened():
-        cap.release()
-        raise UserError(f"cannot open {path}: not an image, video or CSV file OpenCV can read")
-    total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
-    fps = cap.get(cv2.CAP_PROP_FPS) or 0.0
-    obs: list[Observation] = []
-    try:
-        with Progress(total=max(total, 1), label="extract", enabled=not quiet) as prog:
-            i = 0
-            while True:
-                ok, img = cap.read()
-                if not ok:
-                    break
-                t = i / fps if fps > 0 else float(cap.get(cv2.CAP_PROP_POS_MSEC) or 0.0) / 1000.0
-                obs.append(ex.extract(Frame(img, t=t, index=i)))
-                i += 1
-                prog.set(min(i, max(total, 1)))
-    finally:
-        cap.release()
-    if not obs:
-        raise UserError(f"{path}: no frames could be read")
-    return obs
-
-
-def summarize(source: FeatureTable | list[Observation], src: Path, extractor: str, kind: str) -> dict[str, Any]:
-    """Frames, frames with a face, and the feature groups present (with finite values)."""
-    if isinstance(source, FeatureTable):
-        ok = source.success
-        groups = source.groups
-    else:
-        ok = np.array([o.success for o in source], dtype=bool)
-        groups = [g for g in GROUPS if _has_group(source, g)]
-    return {"input": str(src), "type": kind, "extractor": extractor, "frames": len(source),
-            "frames_with_face": int(ok.sum()), "groups": groups, "out": None}
-
-
-def _has_group(obs: list[Observation], group: str) -> bool:
-    attr = {"pose": ("pose_t", "pose_r"), "landmarks_2d": ("landmarks_2d",), "landmarks_3d": ("landmarks_3d",),
-            "aus": ("aus",)}[group]
-    return any(o.success and all(np.isfinite(np.asarray(getattr(o, a), float)).all() for a in attr) for o in obs)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from faceapp.util.errors import HeadFileError
 from faceapp.hardware.head import Head, load_head_file
@@ -27,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run_list(args: argparse.Namespace) -> int:
     reg = load()
     rows = [{"name": e.name, "label": e.item.label, "actuators": len(e.item.actuators),
-             "learned": len(e.item.learned), "transport": e.item.transport_kind, "source": e.package}
+             "learned": len(e.item.learned), "transport": e.item.transport_kind, "source": e.item.source if Path(e.item.source).is_file() else e.package}
             for e in reg.heads.entries()]
     if args.json:
         print_json(rows)

@@ -3,14 +3,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
-from faceapp.util.errors import UserError
-from faceapp.cli.common import load, print_json
+from faceapp.cli.common import ProgressLine, load, print_json
 
-FEATURE_CHOICES = ("aus", "landmarks", "distances", "appearance")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -19,7 +16,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "random holds of a dataset (split by hold), report its test RMSE, and "
                                    "save the fitted pipeline with its metadata as one safe model file.")
     p.add_argument("dataset", metavar="DIR", help="dataset folder (from `faceapp record`)")
-    p.add_argument("--features", required=True, choices=FEATURE_CHOICES, help="feature kind")
+    p.add_argument("--features", required=True, metavar="KIND",
+                   help="feature kind (see `faceapp plugins`): aus, landmarks, distances, appearance, ...")
     p.add_argument("--model", required=True, metavar="NAME",
                    help="regressor (see `faceapp plugins`): linear, ridge, svr, mlp, gp, mean, ...")
     p.add_argument("--pca", type=int, metavar="N", help="reduce the features to N PCA dimensions first")
@@ -65,27 +63,12 @@ def _common_options(p: argparse.ArgumentParser, split: bool = True) -> None:
     p.add_argument("--json", action="store_true", help="print the results as JSON")
 
 
-def _step_progress(total: int, label: str, enabled: bool = True) -> tuple[Callable[[str], None], Any]:
-    """A ``step(name)`` callback that advances a terminal progress line, and the progress object."""
-    from faceapp.util.progress import Progress
-
-    prog = Progress(total=total, label=label, unit="fits", interval=0.0, enabled=enabled)
-    count = [0]
-
-    def step(name: str) -> None:
-        prog.label = f"{label}: {name}"
-        prog.set(count[0])
-        count[0] += 1
-
-    return step, prog
-
-
 # -- evaluate ----------------------------------------------------------------------------------------------
 
 def run_evaluate(args: argparse.Namespace) -> int:
     load()
-    ev, paths = evaluate_to_folder(args.dataset, args.out, extractor=args.extractor, seed=args.seed,
-                                   test_fraction=args.test_fraction)
+    ev, paths = evaluate_with_progress(args.dataset, args.out, extractor=args.extractor, seed=args.seed,
+                                       test_fraction=args.test_fraction)
     if args.json:
         print_json(ev.to_dict() | {"report": {k: str(v) for k, v in paths.items()}})
         return 0
@@ -93,33 +76,33 @@ def run_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def evaluate_to_folder(dataset: str, out: str | None, extractor: str | None = None, seed: int = 0,
-                       test_fraction: float = 0.2, analysis_png: str | None = None):
-    """Evaluate a dataset with a progress line on stderr and write the report; ``(Evaluation, paths)``."""
-    from faceapp.learn import evaluation
+def evaluate_with_progress(dataset: str, out: str | None, extractor: str | None = None, seed: int = 0,
+                           test_fraction: float = 0.2, analysis_png: str | None = None
+                           ) -> tuple[Any, dict[str, Path]]:
+    """:func:`faceapp.learn.jobs.evaluate_to_folder` with a progress line on stderr (also what
+    ``faceapp demo`` runs); ``(Evaluation, report paths)``."""
+    from faceapp.learn.jobs import evaluate_to_folder
 
-    t0 = time.perf_counter()
     print(f"reading features of {dataset} ...", file=sys.stderr, flush=True)
-    data, notes = evaluation.load_data(dataset, extractor)
-    step, prog = _step_progress(evaluation.n_steps(), "evaluating")
-    ev = evaluation.evaluate_data(data, seed=seed, test_fraction=test_fraction, step=step)
-    ev.notes[:0] = notes
-    prog.label = "evaluating: done"
-    prog.done = prog.total
-    prog.close()
-    ev.seconds = time.perf_counter() - t0
-    folder = Path(out) if out else Path(dataset) / "evaluation"
-    paths = evaluation.write_report(ev, folder, analysis_png=analysis_png)
-    return ev, paths
+    progress = ProgressLine("evaluating", unit="fits", interval=0.0)
+    try:
+        result = evaluate_to_folder(dataset, out, extractor=extractor, seed=seed, test_fraction=test_fraction,
+                                    analysis_png=analysis_png, on_progress=progress)
+    except BaseException:
+        progress.close()
+        raise
+    progress.close(finished="done")
+    assert result is not None  # only a stop event makes it None, and there is none here
+    return result
 
 
 def evaluation_output(ev: Any, paths: dict[str, Path]) -> None:
-    from faceapp.learn import evaluation
+    from faceapp.learn.report import table_lines, verdict_lines
 
     print()
-    print("\n".join(evaluation.table_lines(ev)))
+    print("\n".join(table_lines(ev)))
     print()
-    for line in evaluation.verdict_lines(ev):
+    for line in verdict_lines(ev):
         print(f"- {line}")
     print(f"- evaluated in {ev.seconds:.1f} s")
     print(f"report: {paths['md']} (also {paths['csv'].name}, {paths['json'].name}, {paths['png'].name}, "
@@ -129,22 +112,15 @@ def evaluation_output(ev: Any, paths: dict[str, Path]) -> None:
 # -- analyze -------------------------------------------------------------------------------------------------
 
 def run_analyze(args: argparse.Namespace) -> int:
-    from faceapp.learn import correlation as analysis
+    from faceapp.learn.correlation import summary_lines
+    from faceapp.learn.jobs import analyze_to_folder
 
-    kw = {}
-    for name in ("uncorrelated_r", "entangled_r"):
-        v = getattr(args, name)
-        if v is not None:
-            if not 0.0 < v <= 1.0:
-                raise UserError(f"--{name.replace('_', '-')} must be in (0, 1], got {v}")
-            kw[name] = v
-    res = analysis.analyze_dataset(args.dataset, extractor=args.extractor, **kw)
-    folder = Path(args.out) if args.out else Path(args.dataset) / "analysis"
-    paths = analysis.write_analysis(res, folder)
+    kw = {name: getattr(args, name) for name in ("uncorrelated_r", "entangled_r") if getattr(args, name) is not None}
+    res, paths = analyze_to_folder(args.dataset, args.out, extractor=args.extractor, **kw)
     if args.json:
         print_json(res.to_dict() | {"files": {k: str(v) for k, v in paths.items()}})
         return 0
-    print("\n".join(analysis.summary_lines(res)))
+    print("\n".join(summary_lines(res)))
     print(f"matrix: {paths['csv']}  heatmap: {paths['png']}")
     return 0
 
@@ -152,18 +128,13 @@ def run_analyze(args: argparse.Namespace) -> int:
 # -- train ---------------------------------------------------------------------------------------------------
 
 def run_train(args: argparse.Namespace) -> int:
-    from faceapp.learn.training import train_model
-    from faceapp.learn.modelfile import check_model_out, save_model
+    from faceapp.learn.jobs import train_to_file
 
-    out = check_model_out(args.out, overwrite=args.force)  # before the (long) fit, not after it
-    reg = load()
-    reg.regressors.get(args.model)  # unknown names fail before the features are read
-    if args.pca is not None and args.pca < 1:
-        raise UserError(f"--pca must be a positive number of dimensions, got {args.pca}")
-    estimator, meta = train_model(args.dataset, args.features, args.model, pca=args.pca, extractor=args.extractor,
-                                  seed=args.seed, test_fraction=args.test_fraction,
-                                  keep_all_aus=args.keep_all_aus, reg=reg)
-    save_model(out, estimator, meta, overwrite=args.force)
+    result = train_to_file(args.dataset, args.features, args.model, args.out, pca=args.pca,
+                           extractor=args.extractor, seed=args.seed, test_fraction=args.test_fraction,
+                           keep_all_aus=args.keep_all_aus, overwrite=args.force, reg=load())
+    assert result is not None  # only a stop event makes it None, and there is none here
+    out, meta = result
     if args.json:
         print_json({"model_file": str(out), **{k: v for k, v in meta.items()
                                                  if k not in ("feature_ranges", "feature_names", "head")}})

@@ -1,4 +1,5 @@
-"""Pieces shared by the subcommands: loading plugins with failures reported, head options, JSON."""
+"""Pieces shared by the subcommands: loading plugins with failures reported, head options, JSON,
+progress lines for the core's long jobs."""
 from __future__ import annotations
 
 import argparse
@@ -10,6 +11,7 @@ import numpy as np
 
 from faceapp.util.errors import UserError
 from faceapp.util.files import json_default
+from faceapp.util.progress import Progress
 from faceapp.hardware.head import Head
 from faceapp.plugins import Registries, registries
 from faceapp.hardware.rig import resolve_head
@@ -96,3 +98,35 @@ def _json_default(o: Any) -> Any:
         return json_default(o)
     except TypeError:
         return str(o)
+
+
+class ProgressLine:
+    """A progress line on stderr fed by a core job's ``on_progress(done, total)`` or
+    ``on_progress(done, total, what)`` calls (``what`` joins the label: ``evaluating: AUs + LR``).
+
+    The line is created at the first call, so its rate and ETA count the job's own steps, not the
+    reading before them; a job that never calls draws nothing."""
+
+    def __init__(self, label: str, unit: str = "frames", interval: float = 0.2, enabled: bool = True):
+        self.label = label
+        self.unit = unit
+        self.interval = interval
+        self.enabled = enabled
+        self.prog: Progress | None = None
+
+    def __call__(self, done: int, total: int, what: str | None = None) -> None:
+        if self.prog is None:
+            self.prog = Progress(total=total, label=self.label, unit=self.unit, interval=self.interval,
+                                 enabled=self.enabled)
+        if what is not None:
+            self.prog.label = f"{self.label}: {what}"
+        self.prog.set(done)
+
+    def close(self, finished: str | None = None) -> None:
+        """End the line; with ``finished`` (e.g. ``"done"``) it shows that label and a full count."""
+        if self.prog is None:
+            return
+        if finished is not None:
+            self.prog.label = f"{self.label}: {finished}"
+            self.prog.done = self.prog.total
+        self.prog.close()

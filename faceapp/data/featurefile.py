@@ -27,11 +27,14 @@ Reading is forgiving where OpenFace versions differ and strict where data would 
   missing columns, and so is a group a caller requires;
 - an unfinished last line (a killed extraction) is dropped; any other bad row is an error naming the
   file, line, column and value.
+
+This module holds the rows in memory (:class:`FeatureTable`) and reads files; the column layout is
+:mod:`faceapp.data.featurecolumns` and writing (whole files, or appending during an extraction) is
+:mod:`faceapp.data.featurewriter`.
 """
 from __future__ import annotations
 
 import io
-import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,37 +42,10 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from faceapp.data.featurecolumns import COLUMNS, FRAME_COLUMNS, GROUP_LABELS, GROUPS, describe_columns
+from faceapp.data.observation import N_LANDMARKS, Observation
 from faceapp.util.errors import UserError
-from faceapp.data.observation import AU_NAMES, N_LANDMARKS, Observation
-from faceapp.util.files import atomic_write
 
-SEP = ", "
-"""OpenFace's separator."""
-
-FRAME_COLUMNS: tuple[str, ...] = ("frame", "face_id", "timestamp", "confidence", "success")
-POSE_COLUMNS: tuple[str, ...] = ("pose_Tx", "pose_Ty", "pose_Tz", "pose_Rx", "pose_Ry", "pose_Rz")
-LANDMARKS_2D_COLUMNS: tuple[str, ...] = tuple(f"{a}_{i}" for a in "xy" for i in range(N_LANDMARKS))
-LANDMARKS_3D_COLUMNS: tuple[str, ...] = tuple(f"{a}_{i}" for a in "XYZ" for i in range(N_LANDMARKS))
-AU_COLUMNS: tuple[str, ...] = tuple(f"{name}_r" for name in AU_NAMES)
-
-GROUPS: dict[str, tuple[str, ...]] = {
-    "pose": POSE_COLUMNS,
-    "landmarks_2d": LANDMARKS_2D_COLUMNS,
-    "landmarks_3d": LANDMARKS_3D_COLUMNS,
-    "aus": AU_COLUMNS,
-}
-"""Feature groups and their columns, in OpenFace order."""
-
-GROUP_LABELS: dict[str, str] = {
-    "pose": "head pose", "landmarks_2d": "2D landmarks", "landmarks_3d": "3D landmarks",
-    "aus": "AU intensities",
-}
-
-COLUMNS: tuple[str, ...] = FRAME_COLUMNS + POSE_COLUMNS + LANDMARKS_2D_COLUMNS + LANDMARKS_3D_COLUMNS \
-    + AU_COLUMNS
-"""The header :func:`write_features` writes for observations."""
-
-_INT_COLUMNS = {"frame", "face_id", "face", "success"}
 _NAN_TOKEN = re.compile(r"^[-+]?(nan(\(.*\))?|1\.#(ind|qnan))$", re.IGNORECASE)
 
 
@@ -211,7 +187,8 @@ class FeatureTable:
     @classmethod
     def from_observations(cls, observations: Iterable[Observation], source: str = "observations",
                           start_frame: int = 1) -> "FeatureTable":
-        """The table :func:`write_features` would write for these observations."""
+        """The table :func:`~faceapp.data.featurewriter.write_features` would write for these
+        observations."""
         obs = list(observations)
         mat = np.array([_row_values(o, start_frame + i) for i, o in enumerate(obs)], dtype=float) \
             if obs else np.zeros((0, len(COLUMNS)))
@@ -226,39 +203,9 @@ def _box(l2: np.ndarray) -> tuple[float, float, float, float] | None:
     return float(x0), float(y0), float(x1 - x0), float(y1 - y0)
 
 
-def describe_columns(names: Sequence[str]) -> str:
-    """``X_0..X_67, Z_3`` for a list of column names: runs of one prefix are shortened."""
-    parts: list[str] = []
-    run: list[tuple[str, int]] = []
-
-    def flush() -> None:
-        if not run:
-            return
-        prefix = run[0][0]
-        if len(run) > 2:
-            parts.append(f"{prefix}{run[0][1]}..{prefix}{run[-1][1]}")
-        else:
-            parts.extend(f"{prefix}{i}" for _, i in run)
-        run.clear()
-
-    for name in names:
-        m = re.match(r"^(.*?_)(\d+)$", name)
-        if m and run and run[-1][0] == m.group(1) and run[-1][1] + 1 == int(m.group(2)):
-            run.append((m.group(1), int(m.group(2))))
-            continue
-        flush()
-        if m:
-            run.append((m.group(1), int(m.group(2))))
-        else:
-            parts.append(name)
-    flush()
-    return ", ".join(parts)
-
-
-# -- writing ----------------------------------------------------------------------------------------
-
 def _row_values(obs: Observation, frame: int) -> list[float]:
-    """Values of one row in :data:`COLUMNS` order; failed rows are zeros, as in OpenFace."""
+    """Values of one row in :data:`~faceapp.data.featurecolumns.COLUMNS` order; failed rows are zeros,
+    as in OpenFace."""
     n_feat = len(COLUMNS) - len(FRAME_COLUMNS)
     if not obs.success:
         return [float(frame), 0.0, float(obs.timestamp), 0.0, 0.0] + [0.0] * n_feat
@@ -271,107 +218,6 @@ def _row_values(obs: Observation, frame: int) -> list[float]:
         raise ValueError(f"observation of frame {frame} has {values.shape[0]} feature values, "
                          f"expected {n_feat}")
     return [float(frame), 0.0, float(obs.timestamp), float(obs.confidence), 1.0] + values.tolist()
-
-
-def format_rows(table: FeatureTable) -> str:
-    """The text of a table's rows (no header), one line per row, newline-terminated."""
-    cols = table.columns
-    if not len(table):
-        return ""
-    mat = np.column_stack([table.data[c] for c in cols])
-    lines = []
-    int_cols = [j for j, c in enumerate(cols) if c in _INT_COLUMNS]
-    for row in mat.tolist():
-        fields = [repr(v) for v in row]
-        for j in int_cols:
-            if np.isfinite(row[j]) and row[j].is_integer():
-                fields[j] = str(int(row[j]))
-        lines.append(SEP.join(fields))
-    return "\n".join(lines) + "\n"
-
-
-def header_line(columns: Sequence[str]) -> str:
-    return SEP.join(columns) + "\n"
-
-
-def write_features(path: str | Path, source: FeatureTable | Iterable[Observation]) -> Path:
-    """Write observations (or a table read earlier) as an OpenFace 2.x CSV.
-
-    The file is written to a temporary name beside ``path`` and renamed, so an existing file is
-    replaced whole or not at all.  Returns the path.
-    """
-    path = Path(path)
-    table = source if isinstance(source, FeatureTable) else FeatureTable.from_observations(source)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_write(path, newline="\n") as fh:
-            fh.write(header_line(table.columns))
-            fh.write(format_rows(table))
-    except OSError as exc:
-        raise UserError(f"cannot write {path}: {exc}") from None
-    return path
-
-
-class FeatureAppender:
-    """Appends observation rows to a feature file, for extraction that can be resumed.
-
-    A new file gets the header first.  An existing file must have our header; rows continue its
-    ``frame`` numbering.  A half-written last line (a killed run) is cut off first.  Each
-    :meth:`append` writes whole lines and flushes, so an interruption loses at most the line being
-    written.
-    """
-
-    def __init__(self, path: str | Path):
-        self.path = Path(path)
-        self.rows = 0
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            if self.path.exists() and self.path.stat().st_size > 0:
-                self.rows = _repair_for_append(self.path)
-                self._fh = open(self.path, "a", encoding="utf-8", newline="\n")
-            else:
-                self._fh = open(self.path, "w", encoding="utf-8", newline="\n")
-                self._fh.write(header_line(COLUMNS))
-                self._fh.flush()
-        except OSError as exc:
-            raise UserError(f"cannot write {self.path}: {exc}") from None
-
-    def append(self, observations: Sequence[Observation]) -> None:
-        if not observations:
-            return
-        table = FeatureTable.from_observations(observations, start_frame=self.rows + 1)
-        self._fh.write(format_rows(table))
-        self._fh.flush()
-        self.rows += len(observations)
-
-    def close(self) -> None:
-        if not self._fh.closed:
-            self._fh.flush()
-            os.fsync(self._fh.fileno())
-            self._fh.close()
-
-    def __enter__(self) -> "FeatureAppender":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-def _repair_for_append(path: Path) -> int:
-    """Check an existing file's header, cut an unfinished last line, return the complete rows."""
-    with open(path, "rb") as fh:
-        data = fh.read()
-    first = data.split(b"\n", 1)[0].decode("utf-8", "replace")
-    header = [c.strip() for c in first.split(",")]
-    if header != list(COLUMNS):
-        raise UserError(f"{path} exists but was not written by faceapp's extractor (its columns differ); "
-                        "move it away or delete it to extract again")
-    if not data.endswith(b"\n"):
-        cut = data.rfind(b"\n") + 1
-        with open(path, "r+b") as fh:
-            fh.truncate(cut)
-        data = data[:cut]
-    return max(0, data.count(b"\n") - 1)
 
 
 # -- reading ----------------------------------------------------------------------------------------

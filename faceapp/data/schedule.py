@@ -40,42 +40,44 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
-from faceapp.util.errors import UserError
 from faceapp.hardware.head import Head
+from faceapp.util.errors import UserError
+from faceapp.util.params import Param
 
 KINDS = ("neutral", "interp", "random")
 SAMPLERS = ("uniform", "sobol")
+
+# The protocol's parameters, declared once: ScheduleParams' defaults and checks, the options of
+# `faceapp record` and a GUI form all come from these.
+RANDOM_FRAMES = Param("random_frames", int, 500, vmin=1, label="random poses", help="random poses")
+NEUTRAL_RATIO = Param("neutral_ratio", float, 0.75, vmin=0, vmax=1, vmax_open=True, label="neutral ratio",
+                      help="share of static holds that are neutral")
+INTERP_STEPS = Param("interp_steps", int, 4, vmin=0, unit="frames", label="interpolation steps",
+                     help="interpolation frames between neutral and random, each way")
+HOLD_FRAMES = Param("hold_frames", int, 7, vmin=1, unit="frames", label="hold length",
+                    help="frames filmed of every static hold")
+SEED = Param("seed", int, 0, vmin=0, label="seed", help="seed of the random poses")
+SAMPLER = Param("sampler", str, "uniform", choices=SAMPLERS, label="sampler", flag="--sobol", switch="sobol",
+                help="draw random poses from a scrambled Sobol sequence (even coverage) instead of uniform")
+SCHEDULE_PARAMS: tuple[Param, ...] = (RANDOM_FRAMES, NEUTRAL_RATIO, INTERP_STEPS, HOLD_FRAMES, SEED, SAMPLER)
 
 
 @dataclass(frozen=True)
 class ScheduleParams:
     """Everything the schedule depends on; stored in ``dataset.json`` so a resume rebuilds it."""
 
-    random_frames: int = 500
-    neutral_ratio: float = 0.75
-    interp_steps: int = 4
-    hold_frames: int = 7
-    seed: int = 0
-    sampler: str = "uniform"
-    integer: bool | None = None  # None: per actuator, whole numbers if its limits are whole
+    random_frames: int = RANDOM_FRAMES.default
+    neutral_ratio: float = NEUTRAL_RATIO.default
+    interp_steps: int = INTERP_STEPS.default
+    hold_frames: int = HOLD_FRAMES.default
+    seed: int = SEED.default
+    sampler: str = SAMPLER.default
+    integer: bool | None = None  # None: per actuator, whole numbers if its limits are whole (not an operator setting)
 
     def check(self) -> "ScheduleParams":
-        """Raise :class:`UserError` naming the first bad parameter."""
-        def bad(name: str, want: str, value: Any) -> UserError:
-            return UserError(f"--{name.replace('_', '-')} must be {want}, got {value!r}")
-
-        if not _is_int(self.random_frames) or self.random_frames < 1:
-            raise bad("random_frames", "an integer >= 1", self.random_frames)
-        if not isinstance(self.neutral_ratio, (int, float)) or not 0 <= self.neutral_ratio < 1:
-            raise bad("neutral_ratio", "a number in [0, 1)", self.neutral_ratio)
-        if not _is_int(self.interp_steps) or self.interp_steps < 0:
-            raise bad("interp_steps", "an integer >= 0", self.interp_steps)
-        if not _is_int(self.hold_frames) or self.hold_frames < 1:
-            raise bad("hold_frames", "an integer >= 1", self.hold_frames)
-        if not _is_int(self.seed) or self.seed < 0:
-            raise bad("seed", "an integer >= 0", self.seed)
-        if self.sampler not in SAMPLERS:
-            raise bad("sampler", f"one of {', '.join(SAMPLERS)}", self.sampler)
+        """Raise :class:`UserError` naming the first bad parameter (by its label, as declared)."""
+        for p in SCHEDULE_PARAMS:
+            p.check(getattr(self, p.name))
         return self
 
     def to_dict(self) -> dict[str, Any]:
@@ -85,10 +87,6 @@ class ScheduleParams:
     def from_dict(cls, data: Mapping[str, Any]) -> "ScheduleParams":
         known = {f for f in cls.__dataclass_fields__}
         return cls(**{k: v for k, v in data.items() if k in known}).check()
-
-
-def _is_int(v: Any) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
 
 
 @dataclass(frozen=True)

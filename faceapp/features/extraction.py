@@ -21,15 +21,21 @@ one :class:`~faceapp.hardware.camera.Frame` at a time, with the next JPEG decode
 A missing frame file is an error (the dataset is incomplete; nothing is written for it).  A frame
 file that exists but cannot be decoded gets a ``success = 0`` row and is reported, so one damaged
 image does not block the other 18,000.
+
+Progress goes to an ``on_progress(done, total)`` callback (rows done out of the rows of
+``samples.csv``) and, for the terminal, an optional progress line; setting ``stop`` ends the run
+after the frame in hand, with every row so far written, so the next run resumes there.  A
+many-frames-at-once extractor reports once, at the end, and is not stopped midway.
 """
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, TextIO
+from typing import Any, Callable, Iterator, TextIO
 
 import cv2
 import numpy as np
@@ -38,13 +44,16 @@ from faceapp.hardware.camera import Frame
 from faceapp.data.dataset import Dataset
 from faceapp.util.errors import UserError
 from faceapp.features.extractor import Extractor, ExtractorKind
-from faceapp.data.featurefile import FeatureAppender
+from faceapp.data.featurewriter import FeatureAppender
 from faceapp.data.observation import Observation
 from faceapp.plugins import Registries, registries
 from faceapp.util.progress import Progress
 
 FLUSH_ROWS = 20
 """Rows buffered before they are appended (the file is flushed after each append)."""
+
+OnProgress = Callable[[int, int], None]
+"""``on_progress(done, total)``: rows of the feature file done out of the dataset's samples."""
 
 
 @dataclass
@@ -60,6 +69,7 @@ class ExtractionResult:
     faces: int               # of those, rows with a face
     unreadable: list[str] = field(default_factory=list)  # frame files that could not be decoded
     seconds: float = 0.0     # time spent on the frames (after the extractor was created)
+    stopped: bool = False    # ``stop`` was set before the last frame
 
     @property
     def complete(self) -> bool:
@@ -95,8 +105,13 @@ def read_frame(path: Path) -> np.ndarray | None:
 
 def extract_dataset(folder: str | Path, extractor: str, reg: Registries | None = None,
                     progress: bool = True, stream: TextIO | None = None,
-                    options: dict[str, Any] | None = None) -> ExtractionResult:
-    """Extract (or continue extracting) ``features/<extractor>.csv`` of a dataset folder."""
+                    options: dict[str, Any] | None = None, on_progress: OnProgress | None = None,
+                    stop: threading.Event | None = None) -> ExtractionResult:
+    """Extract (or continue extracting) ``features/<extractor>.csv`` of a dataset folder.
+
+    ``progress`` draws a progress line on ``stream`` (stderr by default); ``options`` go to the
+    extractor; ``on_progress`` and ``stop`` are for a caller that shows and cancels the work (see
+    the module docstring)."""
     ds = Dataset.open(folder)
     samples = ds.samples()
     n = len(samples)
@@ -117,18 +132,23 @@ def extract_dataset(folder: str | Path, extractor: str, reg: Registries | None =
             paths = [ds.frame_path(str(name)) for name in samples.frame]
             with Progress(total=n, start=done, label=f"extract {extractor}", stream=stream,
                           enabled=progress) as prog:
+                def report(rows: int) -> None:
+                    prog.set(rows)
+                    if on_progress is not None:
+                        on_progress(rows, n)
+
                 if hasattr(ex, "extract_files"):
-                    _run_batch(ex, paths, done, app, prog, result)
+                    _run_batch(ex, paths, done, app, report, result)
                 else:
                     _prepare_resume(ex, paths, samples.time, done)
-                    _run_frames(ex, paths, samples.time, done, app, prog, result)
+                    _run_frames(ex, paths, samples.time, done, app, report, result, stop)
         finally:
             ex.close()
             result.seconds = time.perf_counter() - t0
     return result
 
 
-def _run_batch(ex: Any, paths: list[Path], start: int, app: FeatureAppender, prog: Progress,
+def _run_batch(ex: Any, paths: list[Path], start: int, app: FeatureAppender, report: Callable[[int], None],
                result: ExtractionResult) -> None:
     for p in paths[start:]:
         _require_frame(p)
@@ -138,7 +158,7 @@ def _run_batch(ex: Any, paths: list[Path], start: int, app: FeatureAppender, pro
     app.append(obs)
     result.written += len(obs)
     result.faces += sum(1 for o in obs if o.success)
-    prog.set(len(paths))
+    report(len(paths))
 
 
 def _prepare_resume(ex: Extractor, paths: list[Path], times: np.ndarray, start: int) -> None:
@@ -174,10 +194,14 @@ def _prefetch(paths: list[Path], start: int) -> Iterator[tuple[int, np.ndarray |
 
 
 def _run_frames(ex: Extractor, paths: list[Path], times: np.ndarray, start: int, app: FeatureAppender,
-                prog: Progress, result: ExtractionResult) -> None:
+                report: Callable[[int], None], result: ExtractionResult, stop: threading.Event | None) -> None:
     buf: list[Observation] = []
+    frames = _prefetch(paths, start)
     try:
-        for i, img in _prefetch(paths, start):
+        for i, img in frames:
+            if stop is not None and stop.is_set():
+                result.stopped = True
+                break
             if img is None:
                 result.unreadable.append(str(paths[i]))
                 obs = Observation.failed(frame=i, timestamp=float(times[i]))
@@ -189,8 +213,9 @@ def _run_frames(ex: Extractor, paths: list[Path], times: np.ndarray, start: int,
                 app.append(buf)
                 result.written += len(buf)
                 buf = []
-            prog.set(i + 1)
+            report(i + 1)
     finally:
+        frames.close()   # the read-ahead thread finishes its frame before the rows are written
         if buf:
             app.append(buf)
             result.written += len(buf)

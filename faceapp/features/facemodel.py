@@ -37,11 +37,10 @@ import math
 
 import numpy as np
 
+from faceapp.features.landmarks import LOWER_NOSE, NOSE_BRIDGE, OUTER_EYE_CORNERS, RIGHT_BROW, RIGHT_EYE
+
 INTER_OCULAR_MM = 90.0
 """Distance between the outer eye corners (landmarks 36 and 45) of the model."""
-
-OUTER_EYE_CORNERS = (36, 45)
-"""The landmarks whose distance is the inter-ocular distance used to normalise errors."""
 
 MIRROR = np.array([16, 15, 14, 13, 12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0,
                    26, 25, 24, 23, 22, 21, 20, 19, 18, 17,
@@ -62,16 +61,16 @@ def _right_half() -> dict[int, tuple[float, float, float]]:
         z = -8.0 + 53.0 * (abs(phi) / math.radians(95.0)) ** 2
         p[i] = (70.0 * math.sin(phi), 15.0 + 100.0 * math.cos(phi), z)
     # Brow 17 (outer) .. 21 (inner).
-    for i, xyz in zip(range(17, 22), [(-52, -20, 14), (-43, -26, 4), (-33, -28, -3),
+    for i, xyz in zip(RIGHT_BROW, [(-52, -20, 14), (-43, -26, 4), (-33, -28, -3),
                                       (-23, -27, -7), (-13, -24, -8)]):
         p[i] = xyz
     # Nose bridge 27..30 and lower nose 31..33.
-    for i, xyz in zip(range(27, 31), [(0, -2, -10), (0, 10, -17), (0, 22, -24), (0, 34, -30)]):
+    for i, xyz in zip(NOSE_BRIDGE, [(0, -2, -10), (0, 10, -17), (0, 22, -24), (0, 34, -30)]):
         p[i] = xyz
-    for i, xyz in zip(range(31, 34), [(-17, 44, -10), (-9, 47, -16), (0, 48, -19)]):
+    for i, xyz in zip(LOWER_NOSE[:3], [(-17, 44, -10), (-9, 47, -16), (0, 48, -19)]):
         p[i] = xyz
     # Eye 36 (outer corner), 37, 38 (upper lid), 39 (inner corner), 40, 41 (lower lid).
-    for i, xyz in zip(range(36, 42), [(-45, 0, 8), (-35.3, -4.5, 0), (-25.7, -4.5, -1),
+    for i, xyz in zip(RIGHT_EYE, [(-45, 0, 8), (-35.3, -4.5, 0), (-25.7, -4.5, -1),
                                       (-16, 0, 0), (-25.7, 4.5, -1), (-35.3, 4.5, 0)]):
         p[i] = xyz
     # Outer lip 48 (corner) .. 51 (top centre), 57 (bottom centre) .. 59.

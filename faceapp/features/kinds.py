@@ -1,4 +1,9 @@
-"""Feature vectors for learning, from observations or a feature file: the paper's three kinds.
+"""Feature kinds: the vectors a model learns from, built from a feature table or from observations.
+
+A kind is a :class:`FeatureKind`: plugins contribute them through the ``faceapp_feature_kinds`` hook
+and training, evaluation and model files look them up by name in the feature-kind registry
+(``faceapp.plugins.registries().feature_kinds``), so a plugin's kind is used exactly like a built-in.
+The built-ins (registered by :mod:`faceapp.features.builtin`):
 
 ================  =====  ==========================================================================
 kind              size   what
@@ -14,27 +19,36 @@ kind              size   what
 ``distances``     2278   the Euclidean distances between all pairs of the 68 3D landmarks, in
                          ``scipy.spatial.distance.pdist`` order ((0,1), (0,2), ..., (66,67)); they
                          do not depend on the pose at all.
+``appearance``    2304   the face's grey-level appearance aligned by its landmarks; needs the frames
+                         and describes this head's own face (:mod:`faceapp.features.appearance`).
 ================  =====  ==========================================================================
 
-Rows of frames without a face (``success = 0``) are NaN, so they can never be mistaken for a
-face; :func:`hold_average` averages the frames of one static hold and skips them (the 7-frame
-averaging of the original study smooths the extractor's frame-to-frame jitter).
+The paper's three kinds are computed from observation arrays alone (:class:`ObservationKind`,
+defined here).  Rows of frames without a face (``success = 0``) are NaN, so they can never be
+mistaken for a face; :func:`hold_average` averages the frames of one static hold and skips them (the
+7-frame averaging of the original study smooths the extractor's frame-to-frame jitter).
 
-``build(kind, source)`` takes a :class:`~faceapp.data.featurefile.FeatureTable`, a list of
+``build(kind, source)`` computes one of this module's kinds from a
+:class:`~faceapp.data.featurefile.FeatureTable`, a list of
 :class:`~faceapp.data.observation.Observation` or one observation.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Sequence, Union
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence, Union
 
 import numpy as np
 from scipy.spatial.distance import pdist
 
 from faceapp.util.errors import UserError
 from faceapp.features.facemodel import euler_to_matrix
-from faceapp.data.featurefile import AU_COLUMNS, LANDMARKS_3D_COLUMNS, FeatureTable
+from faceapp.data.featurecolumns import AU_COLUMNS, LANDMARKS_3D_COLUMNS
+from faceapp.data.featurefile import FeatureTable
 from faceapp.data.observation import AU_NAMES, N_LANDMARKS, Observation
+
+if TYPE_CHECKING:
+    from faceapp.data.dataset import Dataset
 
 Source = Union[FeatureTable, Sequence[Observation], Observation]
 
@@ -43,16 +57,86 @@ PAIRS_I, PAIRS_J = np.triu_indices(N_LANDMARKS, k=1)
 N_PAIRS = int(PAIRS_I.shape[0])  # 2278
 
 
-@dataclass(frozen=True)
 class FeatureKind:
-    """One kind of feature vector: which observation groups it needs and how it is computed."""
+    """One kind of feature vector: what a ``faceapp_feature_kinds`` hookimpl returns.
+
+    The core knows a kind only through this interface: training asks it for features of a dataset's
+    feature table, a model file stores its name and its state, and live use asks it for the features
+    of one observation.  Subclass it, set the class attributes and override the methods.
+
+    **State.**  A kind may need something fitted to the dataset (``appearance``: where the crop lies,
+    from the neutral holds).  :meth:`fit` computes it before the train/test split (it must not look
+    at the commanded values), :meth:`save_state` turns it into JSON values stored in the model file
+    (``feature_params``), and :meth:`load_state` turns those back when the model is loaded.  Every
+    build method gets the state; stateless kinds keep the defaults (state ``None``).
+    """
+
+    # ``name`` and ``description`` have no class-level default, so a dataclass subclass can declare
+    # them as ordinary fields (``ObservationKind``).
+    name: str
+    description: str
+    transfers: bool = True
+    """Whether a model of this kind can be fed a human face (mirror mode): true for kinds built from
+    landmarks or AUs, which a person's face has too; false for ``appearance``, which describes the
+    head's own face."""
+    needs_image: bool = False
+    """Whether features need the camera image, not only the observation (and a dataset's frames)."""
+
+    def fit(self, ds: Dataset, table: FeatureTable) -> Any:
+        """State fitted on a dataset (``table`` is its whole feature file, one row per sample)."""
+        return None
+
+    def save_state(self, state: Any) -> dict[str, Any] | None:
+        """The state as JSON-safe values, for the model file."""
+        return None
+
+    def load_state(self, saved: Mapping[str, Any] | None) -> Any:
+        """The state back from what :meth:`save_state` wrote (``None`` if nothing was saved)."""
+        return None
+
+    def columns(self, state: Any) -> list[str]:
+        """Names of the vector's columns (``AU01_r``, ``X_0``, ``d_0_1``, ``px_0``, ...)."""
+        raise NotImplementedError
+
+    def from_table(self, table: FeatureTable, state: Any, frames: Sequence[Path] | None = None) -> np.ndarray:
+        """``(len(table), d)`` features, NaN rows where there is no face.  ``frames`` is the image
+        file of each row when the table belongs to a dataset (``None`` for a feature file alone);
+        a kind that needs the pixels refuses to work without them (:class:`UserError`)."""
+        raise NotImplementedError
+
+    def from_observation(self, observation: Observation, state: Any, image: np.ndarray | None = None
+                         ) -> np.ndarray:
+        """``(d,)`` features of one live frame, NaN when it has no face.  ``image`` is the camera
+        frame (BGR), given when :attr:`needs_image`."""
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.name!r}>"
+
+
+@dataclass(frozen=True, repr=False)
+class ObservationKind(FeatureKind):
+    """A stateless kind computed from observation arrays alone (the paper's three kinds)."""
 
     name: str
     description: str
     dim: int
     groups: tuple[str, ...]
+    """Observation groups it needs (``aus``, ``landmarks_3d``, ``pose``)."""
     compute: Callable[["_Arrays"], np.ndarray]
     column_names: Callable[[], list[str]]
+    transfers: bool = True
+
+    def columns(self, state: Any = None) -> list[str]:
+        return self.column_names()
+
+    def from_table(self, table: FeatureTable, state: Any = None, frames: Sequence[Path] | None = None
+                   ) -> np.ndarray:
+        return build(self, table)
+
+    def from_observation(self, observation: Observation, state: Any = None, image: np.ndarray | None = None
+                         ) -> np.ndarray:
+        return build(self, observation)[0]
 
 
 @dataclass
@@ -103,36 +187,40 @@ def _aus(a: _Arrays) -> np.ndarray:
     return np.asarray(a.aus, dtype=float).reshape(-1, len(AU_NAMES)).copy()
 
 
-FEATURE_KINDS: dict[str, FeatureKind] = {
-    "aus": FeatureKind(
+FEATURE_KINDS: dict[str, ObservationKind] = {
+    "aus": ObservationKind(
         "aus", "17 action-unit intensities (0-5)", len(AU_NAMES), ("aus",), _aus,
         lambda: list(AU_COLUMNS)),
-    "landmarks": FeatureKind(
+    "landmarks": ObservationKind(
         "landmarks", "68 3D landmarks, centred and rotated to frontal by the head pose (204 values)",
         3 * N_LANDMARKS, ("landmarks_3d", "pose"), _landmarks,
         lambda: list(LANDMARKS_3D_COLUMNS)),
-    "distances": FeatureKind(
+    "distances": ObservationKind(
         "distances", "distances between all 2278 pairs of 3D landmarks", N_PAIRS, ("landmarks_3d",),
         _distances, lambda: [f"d_{i}_{j}" for i, j in zip(PAIRS_I, PAIRS_J)]),
 }
-"""The feature kinds by name (a fixed set: they are the paper's, not plugins)."""
+"""The paper's kinds, defined here (and registered, with ``appearance``, by
+:mod:`faceapp.features.builtin`).  Code that takes any kind looks it up in the registry instead."""
 
 
-def feature_kind(name: str) -> FeatureKind:
+def feature_kind(name: str | ObservationKind) -> ObservationKind:
+    """One of this module's kinds (:data:`FEATURE_KINDS`) by name."""
+    if isinstance(name, ObservationKind):
+        return name
     try:
         return FEATURE_KINDS[name]
     except KeyError:
         raise UserError(f"unknown feature kind {name!r}; known: {', '.join(FEATURE_KINDS)}") from None
 
 
-def feature_names(kind: str) -> list[str]:
-    """Column names of a kind's vector (``AU01_r``, ``X_0``, ``d_0_1``, ...)."""
+def feature_names(kind: str | ObservationKind) -> list[str]:
+    """Column names of one of this module's kinds (``AU01_r``, ``X_0``, ``d_0_1``, ...)."""
     return feature_kind(kind).column_names()
 
 
 # -- gathering arrays from a source --------------------------------------------------------------------
 
-def _gather(kind: FeatureKind, source: Source) -> _Arrays:
+def _gather(kind: ObservationKind, source: Source) -> _Arrays:
     if isinstance(source, FeatureTable):
         why = f"feature kind {kind.name!r} needs them"
         source.require(*kind.groups, why=why)
@@ -153,8 +241,9 @@ def _gather(kind: FeatureKind, source: Source) -> _Arrays:
         if "pose" in kind.groups else None)
 
 
-def build(kind: str, source: Source) -> np.ndarray:
-    """``(n, dim)`` feature vectors of ``kind`` for every row/observation of ``source``.
+def build(kind: str | ObservationKind, source: Source) -> np.ndarray:
+    """``(n, dim)`` feature vectors of one of this module's kinds for every row/observation of
+    ``source``.
 
     Rows without a face are NaN.  A feature table lacking the needed columns raises
     :class:`UserError` naming them.

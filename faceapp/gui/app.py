@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from faceapp.util.errors import UserError
-from faceapp.hardware.head import Head
+from faceapp.hardware.head import Head, load_head_file
 from faceapp.plugins import Registries
 from faceapp.hardware.rig import DEFAULT_HEAD, camera_kind_for, resolve_head
 from faceapp.util.settings import Settings
@@ -36,8 +36,6 @@ def offscreen_without_display() -> None:
 def pick_head(reg: Registries, settings: Settings, name: str | None, head_file: str | None) -> tuple[Head, str]:
     """The head to open and a note for the operator: the one asked for, else the last one used,
     else the simulated head, else the first registered head."""
-    from faceapp.gui.main_window import head_from_settings
-
     if name or head_file:
         return resolve_head(name, head_file, reg=reg), ""
     head, why = head_from_settings(settings, reg)
@@ -49,6 +47,31 @@ def pick_head(reg: Registries, settings: Settings, name: str | None, head_file: 
     if not heads:
         raise UserError("no head is registered and none was given (--head-file FILE)")
     return heads[0], (why + "; " if why else "") + f"the {DEFAULT_HEAD!r} head is not registered"
+
+
+def head_from_settings(settings: Settings, reg: Registries) -> tuple[Head | None, str]:
+    """The head the operator used last, or None (with the reason) when it is gone."""
+    path = settings.get("head_file") or ""
+    if path:
+        try:
+            return load_head_file(path), ""
+        except UserError as exc:
+            return None, f"last head file cannot be loaded: {exc}"
+    name = settings.get("head") or ""
+    if name and name in reg.heads:
+        return reg.heads.get(name), ""
+    return None, (f"last head {name!r} is not registered any more" if name else "")
+
+
+def require_qt() -> None:
+    """Fail with a hint, not a traceback, where Qt cannot load: PySide6 missing (a broken install,
+    it is a dependency of faceapp) or a system library it needs absent (``libEGL.so.1`` on a bare
+    server).  Everything but the window works without Qt."""
+    try:
+        import PySide6.QtWidgets  # noqa: F401
+    except ImportError as exc:
+        raise UserError(f"the operator window cannot load Qt ({exc}): install PySide6-Essentials "
+                        "and, on Linux, the system's OpenGL/EGL libraries") from None
 
 
 def application():
@@ -89,6 +112,7 @@ def run(reg: Registries, head_name: str | None = None, head_file: str | None = N
     settings = Settings.blank() if screenshot is not None else Settings()
     head, note = pick_head(reg, settings, head_name, head_file)
 
+    require_qt()
     app = application()
     from faceapp.gui.main_window import MainWindow
 

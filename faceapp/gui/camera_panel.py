@@ -283,7 +283,7 @@ class CameraPanel(QWidget):
         self._note("info", message)
 
     def _note(self, level: str, text: str) -> None:
-        self.session.message.emit(level, text)
+        self.session.note(level, text)
 
 
 def _available(kind) -> str | None:

@@ -2,10 +2,11 @@
 
 Two threads per camera: ``faceapp-camera`` opens the source and reads frames at the source's pace
 (a video file plays at its frame rate, a live camera as fast as it delivers), and
-``faceapp-extractor`` runs the extractor on the newest frame.  Each hands over through a
-one-place slot that the next result overwrites, so nothing queues: a slow extractor only makes
-the overlay update less often, the picture stays live, and the GUI's display timer picks up
-whatever is newest (:meth:`CameraWorker.latest`).
+``faceapp-extractor`` runs the extractor on the newest frame.  Frames reach the extractor through
+a :class:`~faceapp.util.latest.Latest` (a frame it has not taken yet is replaced by the next), and
+both threads leave their results in one shared :class:`Shown` that the next result overwrites, so
+nothing queues: a slow extractor only makes the overlay update less often, the picture stays live,
+and the GUI's display timer picks up whatever is newest (:meth:`CameraWorker.latest`).
 """
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from PySide6.QtCore import QObject, Signal
 
 from faceapp.hardware.camera import Frame, FrameSource
 from faceapp.util.errors import UserError
+from faceapp.util.latest import Latest
 from faceapp.data.observation import Observation
 from faceapp.plugins import Registries, registries
 from faceapp.gui.messages import error_text
@@ -74,8 +76,7 @@ class CameraWorker(QObject):
     def __init__(self, reg: Registries | None = None, parent: QObject | None = None):
         super().__init__(parent)
         self.reg = reg or registries()
-        self._lock = threading.Lock()
-        self._frame_ready = threading.Condition(self._lock)
+        self._lock = threading.Lock()   # guards _shown
         self._shown = Shown()
         self._stop = threading.Event()
         self._extractor_stop = threading.Event()
@@ -85,7 +86,10 @@ class CameraWorker(QObject):
         self._extract_ms: deque[float] = deque(maxlen=30)
         self._extractions = 0
         self._frames_read = 0
-        self._pending_for_extractor: Frame | None = None
+        # Frames for the extractor, one hand-over per camera run: closed when the camera stops or
+        # ends (which ends the extractor too), woken when only the extractor is to stop.
+        self._frames: Latest[Frame] = Latest()
+        self._frames.close()   # no camera runs yet
         self.source: FrameSource | None = None
         self.extractor_name: str | None = None
 
@@ -94,12 +98,12 @@ class CameraWorker(QObject):
         """Stop what runs and start ``request``."""
         self.stop()
         self._stop = threading.Event()
+        self._frames = Latest()
         with self._lock:  # sequence numbers keep counting, so the view never mistakes old for new
             self._shown = Shown(frame_seq=self._shown.frame_seq, obs_seq=self._shown.obs_seq)
-            self._pending_for_extractor = None
         self._frame_times.clear()
         self._frames_read = 0
-        self._reader = threading.Thread(target=self._read_loop, args=(request, self._stop),
+        self._reader = threading.Thread(target=self._read_loop, args=(request, self._stop, self._frames),
                                         name="faceapp-camera", daemon=True)
         self._reader.start()
         self.set_extractor(request.extractor, request.extractor_options)
@@ -117,26 +121,24 @@ class CameraWorker(QObject):
             return
         self._extractor_stop = threading.Event()
         self._extractor = threading.Thread(target=self._extract_loop,
-                                           args=(name, dict(options or {}), self._stop, self._extractor_stop),
+                                           args=(name, dict(options or {}), self._stop, self._extractor_stop,
+                                                 self._frames),
                                            name="faceapp-extractor", daemon=True)
         self._extractor.start()
 
     def stop(self, timeout: float = 5.0) -> None:
         """Stop both threads and close the source; returns once they have ended (or ``timeout``)."""
-        self._halt(self._stop, self._reader, timeout)
+        _end_camera(self._stop, self._frames)
+        if self._reader is not None:
+            self._reader.join(timeout)
         self._stop_extractor(timeout)
 
     def _stop_extractor(self, timeout: float = 5.0) -> None:
-        self._halt(self._extractor_stop, self._extractor, timeout)
-
-    def _halt(self, event: threading.Event, thread: threading.Thread | None = None,
-              timeout: float = 5.0) -> None:
-        """Set ``event``, wake the extractor waiting for a frame, and join ``thread`` if given."""
-        event.set()
-        with self._lock:
-            self._frame_ready.notify_all()
-        if thread is not None:
-            thread.join(timeout)
+        """Stop the extractor alone; the camera (and the frames waiting for the next extractor) go on."""
+        self._extractor_stop.set()
+        self._frames.wake()
+        if self._extractor is not None:
+            self._extractor.join(timeout)
 
     @property
     def threads(self) -> list[threading.Thread]:
@@ -158,12 +160,12 @@ class CameraWorker(QObject):
         return Stats(fps, ms, self._extractions, self._frames_read)
 
     # -- worker threads ------------------------------------------------------------------------
-    def _read_loop(self, request: CameraRequest, stop: threading.Event) -> None:
+    def _read_loop(self, request: CameraRequest, stop: threading.Event, frames: Latest[Frame]) -> None:
         try:
             source = request.opener()
         except Exception as exc:  # noqa: BLE001 - shown to the operator
             self.failed.emit(f"cannot open camera {request.describe}: {_message(exc)}")
-            self._halt(stop)
+            _end_camera(stop, frames)
             return
         self.source = source
         self.opened.emit(source.describe())
@@ -186,8 +188,7 @@ class CameraWorker(QObject):
                 with self._lock:
                     self._shown.frame, self._shown.rgb = frame, rgb
                     self._shown.frame_seq += 1
-                    self._pending_for_extractor = frame
-                    self._frame_ready.notify_all()
+                frames.put(frame)
                 # Pace files and folders to their frame rate; a live source blocks in read() anyway.
                 next_due = max(next_due + interval, now)
                 delay = next_due - time.monotonic()
@@ -198,10 +199,10 @@ class CameraWorker(QObject):
                 source.close()
             except Exception as exc:  # noqa: BLE001
                 self.failed.emit(f"closing camera {source.describe()} failed: {_message(exc)}")
-            self._halt(stop)
+            _end_camera(stop, frames)
 
     def _extract_loop(self, name: str, options: dict[str, Any], stop: threading.Event,
-                      own_stop: threading.Event) -> None:
+                      own_stop: threading.Event, frames: Latest[Frame]) -> None:
         try:
             kind = self.reg.extractors.get(name)
             missing = kind.available()
@@ -214,12 +215,11 @@ class CameraWorker(QObject):
         failed_once = False
         try:
             while True:
-                with self._lock:
-                    while self._pending_for_extractor is None and not (stop.is_set() or own_stop.is_set()):
-                        self._frame_ready.wait()
-                    if stop.is_set() or own_stop.is_set():
-                        return
-                    frame, self._pending_for_extractor = self._pending_for_extractor, None
+                frame = frames.get()   # None: woken to stop (or the camera ended)
+                if stop.is_set() or own_stop.is_set():
+                    return
+                if frame is None:
+                    continue
                 t0 = time.perf_counter()
                 try:
                     obs = extractor.extract(frame)
@@ -242,6 +242,12 @@ class CameraWorker(QObject):
                 extractor.close()
             except Exception:  # noqa: BLE001 - closing an extractor is best effort
                 pass
+
+
+def _end_camera(stop: threading.Event, frames: Latest[Frame]) -> None:
+    """The camera run is over: the reader stops, and so does the extractor waiting for frames."""
+    stop.set()
+    frames.close()
 
 
 def _message(exc: Exception) -> str:

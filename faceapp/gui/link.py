@@ -3,8 +3,10 @@ worker thread.
 
 Opening a port, writing to it and closing it all happen on the thread ``faceapp-transport``, so a
 serial port that hangs or vanishes never freezes the window; its errors arrive as the ``failed``
-signal.  Poses are handed over newest-wins: while the thread is busy only the latest pose waits,
-and the transport's own rate limit (``rate_hz``, coalescing) decides when it goes out.
+signal.  Poses are handed over newest-wins through a :class:`~faceapp.util.latest.Latest`: while
+the thread is busy only the latest pose waits, and the transport's own rate limit (``rate_hz``,
+coalescing) decides when it goes out.  Connect and disconnect requests are newest-wins too (the
+operator's last click counts); they wake the thread through the same hand-over.
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ import numpy as np
 from PySide6.QtCore import QObject, Signal
 
 from faceapp.util.clock import RealClock
+from faceapp.util.latest import Latest
 from faceapp.hardware.head import Head
 from faceapp.plugins import Registries, registries
 from faceapp.hardware.transport import Transport
@@ -45,11 +48,10 @@ class TransportLink(QObject):
         self.reg = reg or registries()
         self.transport: Transport | None = None
         self.last_error: str = ""
-        self._cond = threading.Condition()
-        self._pose: np.ndarray | None = None
+        self._poses: Latest[np.ndarray] = Latest()   # closed by shutdown(): the thread ends
+        self._lock = threading.Lock()                # guards the requests and _busy
         self._request: ConnectRequest | None = None
         self._disconnect = False
-        self._stop = False
         self._busy = False
         self._thread = threading.Thread(target=self._run, name="faceapp-transport", daemon=True)
         self._thread.start()
@@ -57,24 +59,22 @@ class TransportLink(QObject):
     # -- called from the GUI thread -----------------------------------------------------------
     def open(self, head: Head, kind: str, port: str | None = None, baudrate: int | None = None) -> None:
         """Close any open transport and open ``kind`` (asynchronously; watch the signals)."""
-        with self._cond:
+        with self._lock:
             self._request = ConnectRequest(head, kind, port or None, baudrate)
             self._disconnect = False
-            self._cond.notify()
+        self._poses.wake()
 
     def close_transport(self) -> None:
         """Close the open transport (asynchronously)."""
-        with self._cond:
+        with self._lock:
             self._request = None
             self._disconnect = True
-            self._pose = None
-            self._cond.notify()
+        self._poses.take()   # a pose not yet sent was meant for the transport being closed
+        self._poses.wake()
 
     def send(self, pose: np.ndarray) -> None:
         """Hand a pose to the worker; a pose not yet taken is replaced (newest wins)."""
-        with self._cond:
-            self._pose = np.array(pose, dtype=float)
-            self._cond.notify()
+        self._poses.put(np.array(pose, dtype=float))
 
     @property
     def is_open(self) -> bool:
@@ -84,7 +84,7 @@ class TransportLink(QObject):
     @property
     def busy(self) -> bool:
         """True while a connect or disconnect request is waiting or running."""
-        with self._cond:
+        with self._lock:
             return self._busy or self._request is not None or self._disconnect
 
     @property
@@ -93,23 +93,19 @@ class TransportLink(QObject):
 
     def shutdown(self, timeout: float = 3.0) -> None:
         """Close the transport and stop the thread (called when the window closes)."""
-        with self._cond:
-            self._stop = True
-            self._cond.notify()
+        self._poses.close()
         self._thread.join(timeout)
 
     # -- the worker thread ----------------------------------------------------------------------
     def _run(self) -> None:
         while True:
-            with self._cond:
-                while not (self._stop or self._request or self._disconnect or self._pose is not None):
-                    self._cond.wait()
-                stop, request, disconnect = self._stop, self._request, self._disconnect
-                pose = self._pose
-                self._request, self._disconnect, self._pose = None, False, None
+            pose = self._poses.get()   # a pose, or None: woken by a request or by shutdown()
+            with self._lock:
+                request, disconnect = self._request, self._disconnect
+                self._request, self._disconnect = None, False
                 self._busy = bool(request or disconnect)
             try:
-                if stop:
+                if self._poses.closed:
                     self._close("")
                     return
                 if disconnect:
@@ -120,7 +116,7 @@ class TransportLink(QObject):
                 if pose is not None and self.is_open:
                     self._send(pose)
             finally:
-                with self._cond:
+                with self._lock:
                     self._busy = False
 
     def _connect(self, req: ConnectRequest) -> None:
@@ -151,9 +147,9 @@ class TransportLink(QObject):
         # Runs on the transport's timer thread (a coalesced pose whose write failed): hand the
         # error to the worker thread so the port is closed there.
         self._fail(f"{self.transport.describe() if self.transport else 'transport'}: {_message(exc)}")
-        with self._cond:
+        with self._lock:
             self._disconnect = True
-            self._cond.notify()
+        self._poses.wake()
 
     def _close(self, why: str, quiet: bool = False) -> None:
         transport, self.transport = self.transport, None

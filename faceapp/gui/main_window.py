@@ -15,8 +15,7 @@ from PySide6.QtCore import QByteArray, Qt, QTimer
 from PySide6.QtGui import QAction, QKeySequence, QShortcut
 from PySide6.QtWidgets import QDockWidget, QMainWindow, QMessageBox, QToolBar, QWidget
 
-from faceapp.util.errors import UserError
-from faceapp.hardware.head import Head, load_head_file
+from faceapp.hardware.head import Head
 from faceapp.plugins import PluginFailure, Registries, registries
 from faceapp.hardware.rig import default_camera
 from faceapp.util.settings import Settings
@@ -282,17 +281,3 @@ def unique_failures(failures: list[PluginFailure]) -> list[PluginFailure]:
             seen.add(key)
             out.append(f)
     return out
-
-
-def head_from_settings(settings: Settings, reg: Registries) -> tuple[Head | None, str]:
-    """The head the operator used last, or None (with the reason) when it is gone."""
-    path = settings.get("head_file") or ""
-    if path:
-        try:
-            return load_head_file(path), ""
-        except UserError as exc:
-            return None, f"last head file cannot be loaded: {exc}"
-    name = settings.get("head") or ""
-    if name and name in reg.heads:
-        return reg.heads.get(name), ""
-    return None, (f"last head {name!r} is not registered any more" if name else "")

@@ -9,20 +9,22 @@ from __future__ import annotations
 
 import numpy as np
 
+from faceapp.features import landmarks as lm
+
 CONTOURS: tuple[tuple[str, tuple[int, ...], bool], ...] = (
-    ("jaw", tuple(range(0, 17)), False),
-    ("right brow", tuple(range(17, 22)), False),
-    ("left brow", tuple(range(22, 27)), False),
-    ("nose bridge", tuple(range(27, 31)), False),
-    ("lower nose", (30, 31, 32, 33, 34, 35, 30), False),
-    ("right eye", tuple(range(36, 42)), True),
-    ("left eye", tuple(range(42, 48)), True),
-    ("outer lips", tuple(range(48, 60)), True),
-    ("inner lips", tuple(range(60, 68)), True),
+    ("jaw", lm.JAW, False),
+    ("right brow", lm.RIGHT_BROW, False),
+    ("left brow", lm.LEFT_BROW, False),
+    ("nose bridge", lm.NOSE_BRIDGE, False),
+    ("lower nose", (lm.NOSE_TIP, *lm.LOWER_NOSE, lm.NOSE_TIP), False),
+    ("right eye", lm.RIGHT_EYE, True),
+    ("left eye", lm.LEFT_EYE, True),
+    ("outer lips", lm.OUTER_LIPS, True),
+    ("inner lips", lm.INNER_LIPS, True),
 )
 """(part, landmark indices, closed loop) for every contour."""
 
-NOSE_TIP = 30
+NOSE_TIP = lm.NOSE_TIP
 
 
 def contour_polyline(landmarks: np.ndarray) -> np.ndarray:

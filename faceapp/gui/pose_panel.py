@@ -110,7 +110,7 @@ class PosePanel(QWidget):
                 return
         added: list[str] = []
         if self._guard(lambda: added.extend(self.library.import_file(Path(path))), None):
-            self.session.message.emit("info", f"imported {len(added)} pose(s) from {path}"
+            self.session.note("info", f"imported {len(added)} pose(s) from {path}"
                                       + (f": {', '.join(added)}" if added else " (names already present kept)"))
             self.refresh()
 
@@ -127,10 +127,10 @@ class PosePanel(QWidget):
         try:
             fn()
         except UserError as exc:
-            self.session.message.emit("error", str(exc))
+            self.session.note("error", str(exc))
             return False
         if done:
-            self.session.message.emit("info", done)
+            self.session.note("info", done)
         return True
 
     def _confirm(self, question: str) -> bool:

@@ -1,8 +1,10 @@
-"""The model behind the window: which head, what pose the sliders hold, and the link to the head.
+"""The window's pose session: the Qt-free :class:`faceapp.live.session.Session` with its events as
+Qt signals, and the :class:`~faceapp.gui.link.TransportLink` it sends through.
 
-Widgets hold a :class:`Session` and listen to its signals (napari's model/Qt split): the actuator
-panel, the pose library and Esc all change the pose here, and only here is it sent, so every way
-of moving the head goes through the same clamping, mirror links and rate limit.
+The model decides (clamping, mirror links, what Esc does); this adapter only translates.  Widgets
+hold the adapter and connect to its signals rather than to the model's plain events, so Qt
+delivers them on the GUI thread and disconnects them when a widget is destroyed.  Its methods
+hand straight to the model, so a widget never needs to know there are two objects.
 """
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ import numpy as np
 from PySide6.QtCore import QObject, Signal
 
 from faceapp.hardware.head import Head
+from faceapp.live.session import Session as SessionModel
 from faceapp.plugins import Registries, registries
 from faceapp.gui.link import TransportLink
 
@@ -29,66 +32,51 @@ class Session(QObject):
     def __init__(self, head: Head, reg: Registries | None = None, parent: QObject | None = None):
         super().__init__(parent)
         self.reg = reg or registries()
-        self.head = head
-        self.values = head.neutral
         self.link = TransportLink(self.reg, parent=self)
+        self.model = SessionModel(head, self.link)
+        self.model.head_changed.connect(self.head_changed.emit)
+        self.model.values_changed.connect(self.values_changed.emit)
+        self.model.message.connect(self.message.emit)
+        self.model.stop_requested.connect(self.stop_requested.emit)
         self.link.connected.connect(self._on_connected)
 
-    # -- head ----------------------------------------------------------------------------------
-    def set_head(self, head: Head) -> None:
-        """Switch heads: the old transport is closed, the sliders go to the new head's neutral."""
-        self.link.close_transport()
-        self.head = head
-        self.values = head.neutral
-        self.head_changed.emit(head)
-        self.values_changed.emit(self.values.copy())
+    @property
+    def head(self) -> Head:
+        return self.model.head
 
-    # -- pose ----------------------------------------------------------------------------------
+    @property
+    def values(self) -> np.ndarray:
+        return self.model.values
+
+    def set_head(self, head: Head) -> None:
+        self.model.set_head(head)
+
     def set_values(self, values: Mapping[str, float] | Sequence[float] | np.ndarray) -> np.ndarray:
-        """Make ``values`` the commanded pose (clamped, mirror links applied) and send it."""
-        resolved = self.head.resolve(self.head.vector(values, base=self.values)
-                                     if isinstance(values, Mapping) else values)
-        changed = not np.array_equal(resolved, self.values)
-        self.values = resolved
-        if changed:
-            self.values_changed.emit(resolved.copy())
-        self.link.send(resolved)
-        return resolved
+        return self.model.set_values(values)
 
     def set_value(self, name: str, value: float) -> np.ndarray:
-        """Move one actuator.  Moving a follower of a mirror link moves its leader, so linked
-        sliders move together whichever one the operator drags."""
-        return self.set_values(self.head.with_value(self.values, name, value))
+        return self.model.set_value(name, value)
 
     def neutral(self) -> np.ndarray:
-        return self.set_values(self.head.neutral)
+        return self.model.neutral()
 
     def randomize(self, rng: np.random.Generator | None = None) -> np.ndarray:
-        """Random values for the actuators the head file marks ``learn`` (the ones random-motion
-        datasets move); the others keep their values."""
-        rng = rng or np.random.default_rng()
-        values = self.values.copy()
-        for i, a in enumerate(self.head.actuators):
-            if a.learn and not a.mirror:
-                values[i] = float(np.round(rng.uniform(a.min, a.max)))
-        return self.set_values(values)
+        return self.model.randomize(rng)
 
     def escape(self) -> None:
-        """Esc: stop every running job, then put the head at neutral."""
-        self.stop_requested.emit()
-        self.neutral()
-        self.message.emit("info", "Esc: jobs stopped, head sent to neutral")
+        self.model.escape()
 
-    # -- connection ----------------------------------------------------------------------------
+    def note(self, level: str, text: str) -> None:
+        self.model.note(level, text)
+
     def connect_head(self, kind: str, port: str | None = None, baudrate: int | None = None) -> None:
-        self.link.open(self.head, kind, port, baudrate)
+        self.model.connect_head(kind, port, baudrate)
 
     def disconnect_head(self) -> None:
-        self.link.close_transport()
-
-    def _on_connected(self, _describe: str) -> None:
-        # The head gets what the sliders show as soon as it is reachable.
-        self.link.send(self.values)
+        self.model.disconnect_head()
 
     def shutdown(self) -> None:
-        self.link.shutdown()
+        self.model.shutdown()
+
+    def _on_connected(self, _describe: str) -> None:
+        self.model.resend()

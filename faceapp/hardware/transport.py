@@ -3,8 +3,8 @@
 A :class:`Transport` is the only way values reach hardware, and it enforces the two rules every
 head needs: values are clamped to each actuator's [min, max] (and mirror links applied) before they
 are encoded, and at most ``rate_hz`` commands per second go out.  Between slots only the newest pose
-is kept (coalescing), so a burst of slider moves never queues up stale poses; the last pose always
-goes out when its slot opens.
+is kept (coalescing, in a :class:`~faceapp.util.latest.Latest`), so a burst of slider moves never
+queues up stale poses; the last pose always goes out when its slot opens.
 
 Serial transports open their port with :func:`open_serial`, which uses ``serial.serial_for_url`` so
 that device paths, ``loop://``, ``socket://`` and ``rfc2217://`` all work, and which turns a missing,
@@ -21,6 +21,7 @@ import numpy as np
 
 from faceapp.util.clock import Clock, RealClock
 from faceapp.util.errors import TransportError
+from faceapp.util.latest import Latest
 from faceapp.hardware.head import Head
 
 DEFAULT_RATE_HZ = 50.0
@@ -42,7 +43,7 @@ class Transport:
         rate = rate_hz if rate_hz is not None else head.transport.get("rate_hz", DEFAULT_RATE_HZ)
         self.min_interval = 0.0 if not rate else 1.0 / float(rate)
         self._lock = threading.RLock()
-        self._pending: np.ndarray | None = None
+        self._pending: Latest[np.ndarray] = Latest()   # the pose waiting for the next slot
         self._scheduled = False
         self._last_write_t = -float("inf")
         self.last_sent: np.ndarray | None = None
@@ -60,7 +61,7 @@ class Transport:
         with self._lock:
             self._check_open()
             self.requests += 1
-            self._pending = pose
+            self._pending.put(pose)
             now = self.clock.now()
             due = self._last_write_t + self.min_interval
             if now >= due:
@@ -76,7 +77,7 @@ class Transport:
         with self._lock:
             self._check_open()
             self.requests += 1
-            self._pending = None   # a pose still waiting from ``send`` is older than this one
+            self._pending.take()   # a pose still waiting from ``send`` is older than this one
         # Loop: while we sleep, a pose sent meanwhile from another thread may take the slot; then we
         # wait for the next slot instead of writing two commands inside one interval.
         while True:
@@ -84,15 +85,15 @@ class Transport:
                 self._check_open()
                 wait = self._last_write_t + self.min_interval - self.clock.now()
                 if wait <= 0:
-                    self._pending = pose
-                    self._flush_locked()
+                    self._pending.take()   # nor may one sent meanwhile go out after this one
+                    self._write_locked(pose)
                     return pose
             self.clock.sleep(wait)
 
     def flush(self) -> None:
         """Write a waiting pose immediately, ignoring the rate limit (used before closing)."""
         with self._lock:
-            if self._pending is not None and not self.closed:
+            if not self.closed:
                 self._flush_locked()
 
     def close(self) -> None:
@@ -100,7 +101,7 @@ class Transport:
             if self.closed:
                 return
             self.closed = True
-            self._pending = None
+            self._pending.close()
         self._close()
 
     def __enter__(self) -> "Transport":
@@ -111,6 +112,11 @@ class Transport:
 
     def describe(self) -> str:
         return self.kind
+
+    @property
+    def coalesced(self) -> int:
+        """How many poses from :meth:`send` were replaced by a newer one before their slot opened."""
+        return self._pending.dropped
 
     # -- for subclasses ---------------------------------------------------------------------------
     def _write(self, pose: np.ndarray) -> None:
@@ -127,7 +133,7 @@ class Transport:
     def _on_slot(self) -> None:
         with self._lock:
             self._scheduled = False
-            if self._pending is None or self.closed:
+            if not self._pending.has_value or self.closed:
                 return
             due = self._last_write_t + self.min_interval
             if self.clock.now() < due:   # a timer that woke early must not break the rate limit
@@ -142,10 +148,11 @@ class Transport:
                     self.on_error(exc)
 
     def _flush_locked(self) -> None:
-        pose = self._pending
-        self._pending = None
-        if pose is None:
-            return
+        pose = self._pending.take()
+        if pose is not None:
+            self._write_locked(pose)
+
+    def _write_locked(self, pose: np.ndarray) -> None:
         # Clamp again right before encoding: nothing outside [min, max] may reach hardware.
         pose = np.clip(pose, self.head.mins, self.head.maxs)
         self._write(pose)
@@ -236,7 +243,7 @@ def open_serial(url: str, *, baudrate: int = 115200, parity: str = "N", stopbits
     import serial
 
     if not url:
-        raise TransportError("no serial port given: set [transport] port in the head file or pass --port")
+        raise TransportError("no serial port given: set [transport] port in the head file or choose a port")
     try:
         return serial.serial_for_url(url, baudrate=baudrate, parity=parity, stopbits=stopbits,
                                      bytesize=bytesize, timeout=timeout, write_timeout=write_timeout,

@@ -1,4 +1,6 @@
-"""``faceapp evaluate``: the paper's RMSE table on a dataset, beside the paper's own figures, and ours.
+"""Evaluating a dataset: the paper's configurations, the baseline and ours, fitted and scored on one
+split by hold, and the PCA sweep.  The report (table, verdicts, files, plots) is
+:mod:`faceapp.learn.report`; :func:`faceapp.learn.jobs.evaluate_to_folder` runs both.
 
 Configurations (Heisler & Becker-Asano 2024, Table 2), all on one train/test split by hold:
 
@@ -23,18 +25,14 @@ what the actuators do to the landmarks, so every landmark model levels off near 
 lose.  The fit uses only training holds; the crop geometry comes from the neutral holds.
 
 As in the paper, the AU configurations leave out the AUs that no actuator moves (AU10 on the
-paper's head); here they are found on the *training* holds only (:mod:`faceapp.learn.correlation`), so the
-test set never influences training.  The PCA sweep fits distances + LR for 3, 5, ..., 39 dimensions
-(the paper's "every second value from 3 to 40") and plots test RMSE against dimensions.  Like the
-paper's choice of 27 this sweep looks at the test set, so it is reported, not used to pick a model.
-
-Outputs (``--out``): ``rmse.csv``, ``results.json``, ``report.md``, ``rmse.png``, ``pca_sweep.csv``,
-``pca_sweep.png``.
+paper's head); here they are found on the *training* holds only
+(:mod:`faceapp.learn.correlation_stats`), so the test set never influences training.  The PCA sweep
+fits distances + LR for 3, 5, ..., 39 dimensions (the paper's "every second value from 3 to 40") and
+plots test RMSE against dimensions.  Like the paper's choice of 27 this sweep looks at the test set,
+so it is reported, not used to pick a model.
 """
 from __future__ import annotations
 
-import csv
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,37 +41,21 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from faceapp import __version__
-from faceapp.learn.correlation import saved_figure, unmoved_au_columns
+from faceapp.learn.correlation_stats import unmoved_au_columns
+from faceapp.learn.paper import PAPER_ACTUATORS, PAPER_MEAN_BASELINE, PAPER_RMSE
+from faceapp.learn.training import (APPEARANCE, PAPER_KINDS, TrainingData, choose_extractor, common_holds,
+                                    fit_model, load_training_data, open_dataset, predict, read_feature_table,
+                                    rmse_per_actuator, split_by_hold)
 from faceapp.util.errors import UserError
-from faceapp.learn.training import (APPEARANCE, PAPER_KINDS, TrainingData, au_names_of, choose_extractor, common_holds,
-                       fit_model, load_training_data, open_dataset, predict, read_feature_table,
-                       rmse_per_actuator, split_by_hold)
 
 SWEEP_DIMS: tuple[int, ...] = tuple(range(3, 41, 2))
 """PCA dimensions of the distances + LR sweep: 3, 5, ..., 39."""
 
-PAPER_ACTUATORS: dict[str, int] = {
-    "upper_eyelid_down": 1, "lower_eyelid_up": 4, "eyebrow_up": 5, "eyebrow_shrink": 6,
-    "mouth_corner_up": 7, "mouth_corner_back": 8, "lip_shrink": 9, "lips_open": 10, "jaw_down": 11,
-}
-"""The paper's actuator numbers (Fig. 1) of the A-Lab layout, which the simulated head shares."""
-
-PAPER_RMSE: dict[str, dict[int, float]] = {
-    "aus+lr": {1: 43.04, 4: 49.68, 5: 58.47, 6: 49.26, 7: 38.65, 8: 64.04, 9: 67.56, 10: 59.70, 11: 22.54},
-    "aus+mlp": {1: 39.74, 4: 44.40, 5: 57.10, 6: 45.12, 7: 35.44, 8: 63.11, 9: 65.31, 10: 55.84, 11: 22.49},
-    "landmarks+lr": {1: 23.66, 4: 34.05, 5: 27.47, 6: 29.53, 7: 36.91, 8: 50.72, 9: 42.58, 10: 41.06,
-                     11: 9.90},
-    "distances+lr": {1: 20.46, 4: 33.14, 5: 21.73, 6: 23.99, 7: 29.94, 8: 39.87, 9: 29.30, 10: 33.45,
-                     11: 9.26},
-}
-"""Heisler & Becker-Asano (2024), Table 2: test RMSE on 0-255 by actuator number."""
-
-PAPER_MEAN_BASELINE = 73.6
-"""RMSE of predicting the mean of a uniform 0-255 target (255 / sqrt(12))."""
-
 
 @dataclass(frozen=True)
 class Configuration:
+    """One feature kind and model to fit, with what the table calls it."""
+
     key: str
     label: str
     features: str
@@ -100,6 +82,8 @@ CONFIGURATIONS: tuple[Configuration, ...] = (
 
 @dataclass
 class ConfigResult:
+    """One configuration fitted on the training holds and scored on the test holds."""
+
     config: Configuration
     rmse: np.ndarray                 # (k,) per learned actuator
     fit_seconds: float
@@ -114,6 +98,8 @@ class ConfigResult:
 
 @dataclass
 class Evaluation:
+    """Every configuration's test RMSE on one split of one dataset, and the PCA sweep."""
+
     dataset: str
     head: str
     extractor: str
@@ -135,6 +121,10 @@ class Evaluation:
             if r.config.key == key:
                 return r
         raise KeyError(key)
+
+    def has(self, key: str) -> bool:
+        """Whether a configuration was evaluated (one is left out when its features are missing)."""
+        return any(r.config.key == key for r in self.results)
 
     def paper(self, key: str) -> list[float | None]:
         """The paper's figure for each of our actuators (None where the paper has none)."""
@@ -167,7 +157,7 @@ class Evaluation:
 
     @property
     def ratio_ours_to_distances(self) -> float | None:
-        if not (_has(self, "ours") and _has(self, "distances+lr")):
+        if not (self.has("ours") and self.has("distances+lr")):
             return None
         return self.result("ours").mean / self.result("distances+lr").mean
 
@@ -180,7 +170,7 @@ class Evaluation:
             configs[r.config.key] = {
                 "label": r.config.label, "role": r.config.role, "features": r.config.features,
                 "model": r.config.model, "pca": r.config.pca, "n_features": r.n_features,
-                "excluded_features": r.excluded, "best_params": _jsonable(r.best_params),
+                "excluded_features": r.excluded, "best_params": jsonable(r.best_params),
                 "fit_seconds": round(r.fit_seconds, 3),
                 "rmse": {a: round(float(v), 4) for a, v in zip(self.actuators, r.rmse)},
                 "mean_rmse": round(r.mean, 4),
@@ -210,11 +200,12 @@ class Evaluation:
         }
 
 
-def _jsonable(obj: Any) -> Any:
+def jsonable(obj: Any) -> Any:
+    """Model settings as JSON values: NumPy scalars as numbers, anything else unknown as text."""
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, np.generic):
         return obj.item()
     if isinstance(obj, (int, float, str, bool)) or obj is None:
@@ -223,6 +214,27 @@ def _jsonable(obj: Any) -> Any:
 
 
 Step = Callable[[str], None]
+"""Called with a fit's name just before it starts (for a progress line)."""
+
+
+def fit_configuration(cfg: Configuration, data: TrainingData, train: np.ndarray, test: np.ndarray,
+                      seed: int = 0, reg: Any = None, unmoved: Sequence[str] | None = None) -> ConfigResult:
+    """Fit one configuration on the ``train`` rows of ``data`` and score it on the ``test`` rows.
+
+    A configuration that drops the AUs no actuator moves leaves out ``unmoved`` (found on the
+    training rows here when not given, so the test set never decides what the model sees).
+    The PCA size is capped at what the training rows and features allow."""
+    excluded: list[str] = []
+    if cfg.drop_uncorrelated_aus:
+        if unmoved is None:
+            unmoved = unmoved_au_columns(data.Y[train], data.X[train], data.actuators, data.feature_names)
+        excluded = [n for n in data.feature_names if n in unmoved]
+        data = data.without_features(excluded)
+    X, Y = data.X, data.Y
+    pca = cfg.pca if cfg.pca is None else min(cfg.pca, len(train), X.shape[1])
+    fitted = fit_model(cfg.model, X[train], Y[train], pca=pca, seed=seed, reg=reg)
+    rmse = rmse_per_actuator(Y[test], predict(fitted.estimator, X[test]))
+    return ConfigResult(cfg, rmse, fitted.fit_seconds, int(X.shape[1]), fitted.best_params, excluded)
 
 
 def evaluate_data(data: dict[str, TrainingData], seed: int = 0, test_fraction: float = 0.2,
@@ -245,23 +257,14 @@ def evaluate_data(data: dict[str, TrainingData], seed: int = 0, test_fraction: f
     Y = first.Y
     limit = len(train)
     results: list[ConfigResult] = []
-    uncorrelated: list[str] | None = None
+    unmoved: list[str] | None = None
     for cfg in configurations:
         d = data[cfg.features]
-        excluded: list[str] = []
-        if cfg.drop_uncorrelated_aus:
-            if uncorrelated is None:
-                uncorrelated = unmoved_au_columns(Y[train], d.X[train], d.actuators, d.feature_names)
-            excluded = [n for n in d.feature_names if n in uncorrelated]
-            d = d.without_features(excluded)
-        X = d.X
-        pca = cfg.pca if cfg.pca is None else min(cfg.pca, limit, X.shape[1])
+        if cfg.drop_uncorrelated_aus and unmoved is None:
+            unmoved = unmoved_au_columns(Y[train], d.X[train], d.actuators, d.feature_names)
         if step:
             step(cfg.label)
-        fitted = fit_model(cfg.model, X[train], Y[train], pca=pca, seed=seed, reg=reg)
-        rmse = rmse_per_actuator(Y[test], predict(fitted.estimator, X[test]))
-        results.append(ConfigResult(cfg, rmse, fitted.fit_seconds, int(X.shape[1]), fitted.best_params,
-                                    excluded))
+        results.append(fit_configuration(cfg, d, train, test, seed=seed, reg=reg, unmoved=unmoved))
     dims = [n for n in sweep_dims if n <= min(limit, data["distances"].X.shape[1])] if sweep_dims else []
     sweep = np.zeros((len(dims), Y.shape[1]))
     for i, n in enumerate(dims):
@@ -304,203 +307,12 @@ def load_data(path: str | Path, extractor: str | None = None) -> tuple[dict[str,
 
 
 def evaluate_dataset(path: str | Path, extractor: str | None = None, seed: int = 0,
-                     test_fraction: float = 0.2, step: Step | None = None) -> Evaluation:
-    """Load a dataset's features and evaluate every configuration."""
+                     test_fraction: float = 0.2, step: Step | None = None, reg: Any = None) -> Evaluation:
+    """Load a dataset's features and evaluate every configuration (``seconds``: both together)."""
     t0 = time.perf_counter()
     data, notes = load_data(path, extractor)
-    ev = evaluate_data(data, seed=seed, test_fraction=test_fraction, step=step)
+    ev = evaluate_data(data, seed=seed, test_fraction=test_fraction, step=step, reg=reg)
     ev.notes[:0] = notes
     ev.seconds = time.perf_counter() - t0
     return ev
 
-
-# -- the table -----------------------------------------------------------------------------------------
-
-PAPER_KEYS = ("aus+lr", "aus+mlp", "landmarks+lr", "distances+lr")
-
-
-def table_lines(ev: Evaluation) -> list[str]:
-    """The per-actuator RMSE table in the paper's layout (Table 2), with the paper's figures beside
-    ours, then the baseline and our configuration."""
-    keys = [k for k in PAPER_KEYS if _has(ev, k)]
-    extra = [r.config.key for r in ev.results if r.config.key not in PAPER_KEYS]
-    name_w = max(12, *(len(lbl) for lbl in ev.labels))
-    widths = {k: max(17, len(ev.result(k).config.label)) for k in keys}
-    widths.update({k: max(9, len(ev.result(k).config.label)) for k in extra})
-    paper = {k: ev.paper(k) for k in keys}
-
-    def row(name: str, here: dict[str, float], theirs: dict[str, str]) -> str:
-        line = f"{name:<{name_w}}"
-        for k in keys:
-            line += " | " + f"{here[k]:8.2f} {theirs[k]:>8}".rjust(widths[k])
-        for k in extra:
-            line += f" | {here[k]:>{widths[k]}.2f}"
-        return line
-
-    head1 = f"{'Act.':<{name_w}}" + "".join(f" | {ev.result(k).config.label:^{widths[k]}}" for k in keys + extra)
-    head2 = " " * name_w + "".join(" | " + f"{'here':>8} {'paper':>8}".rjust(widths[k]) for k in keys) \
-        + "".join(f" | {'here':>{widths[k]}}" for k in extra)
-    lines = [head1, head2, "-" * len(head1)]
-    for i, lbl in enumerate(ev.labels):
-        lines.append(row(lbl, {k: ev.result(k).rmse[i] for k in keys + extra},
-                         {k: _fmt_paper(paper[k][i], "-") for k in keys}))
-    lines.append("-" * len(head1))
-    means = {k: _fmt_paper(ev.paper_mean(k), "-") for k in keys}
-    lines.append(row("mean", {k: ev.result(k).mean for k in keys + extra}, means))
-    return lines
-
-
-def _fmt_paper(value: float | None, missing: str) -> str:
-    return missing if value is None else f"{value:.2f}"
-
-
-def _has(ev: Evaluation, key: str) -> bool:
-    try:
-        ev.result(key)
-        return True
-    except KeyError:
-        return False
-
-
-def verdict_lines(ev: Evaluation) -> list[str]:
-    """The checks an operator looks for under the table."""
-    out = [f"{ev.n_train} train / {ev.n_test} test holds (split by hold, seed {ev.seed}); "
-           f"features: {ev.extractor}; test RMSE in actuator units"]
-    out += [f"{r.config.label} = {r.config.description}" for r in ev.results if r.config.description]
-    if ev.dropped_holds:
-        out.append(f"{ev.dropped_holds} random hold(s) without a detected face were left out")
-    losers = [r.config.label for r in ev.results if r.config.role != "baseline" and not ev.beats_baseline(r.config.key)]
-    if losers:
-        out.append("does NOT beat the mean baseline on every actuator: " + ", ".join(losers))
-    else:
-        out.append(f"every configuration beats the mean baseline ({ev.baseline.mean:.2f}) on every actuator")
-    if ev.ratio_ours_to_distances is not None:
-        o, d = ev.result("ours"), ev.result("distances+lr")
-        out.append(f"ours {o.mean:.2f} vs distances + PCA27 + LR {d.mean:.2f}: "
-                   f"{100 * ev.ratio_ours_to_distances:.0f}% of its mean RMSE")
-    out += ev.notes
-    excl = next((r.excluded for r in ev.results if r.excluded), [])
-    if excl:
-        out.append("AUs left out of the AU models (no actuator moves them on the training holds): "
-                   + ", ".join(au_names_of(excl)))
-    if ev.sweep_dims:
-        m = ev.sweep_rmse.mean(axis=1)
-        j = int(np.argmin(m))
-        out.append(f"PCA sweep (distances + LR): best {m[j]:.2f} at {ev.sweep_dims[j]} dims; "
-                   + ", ".join(f"{n}: {v:.1f}" for n, v in zip(ev.sweep_dims, m) if n in (3, 9, 17, 27, 39)))
-    return out
-
-
-# -- files ---------------------------------------------------------------------------------------------
-
-def write_report(ev: Evaluation, out: str | Path, analysis_png: str | None = None) -> dict[str, Path]:
-    """CSV, JSON, Markdown and PNG plots of an evaluation in ``out``."""
-    out = Path(out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"cannot create output folder {out}: {exc}") from None
-    paths = {"csv": out / "rmse.csv", "json": out / "results.json", "md": out / "report.md",
-             "png": out / "rmse.png", "sweep_csv": out / "pca_sweep.csv", "sweep_png": out / "pca_sweep.png"}
-    with open(paths["csv"], "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        cols = []
-        for r in ev.results:
-            cols.append(r.config.key)
-            if r.config.key in PAPER_RMSE:
-                cols.append(f"{r.config.key} (paper)")
-        w.writerow(["actuator", "label", *cols])
-        for i, (a, lbl) in enumerate(zip(ev.actuators, ev.labels)):
-            row: list[Any] = [a, lbl]
-            for r in ev.results:
-                row.append(f"{r.rmse[i]:.4f}")
-                if r.config.key in PAPER_RMSE:
-                    row.append(_fmt_paper(ev.paper(r.config.key)[i], ""))
-            w.writerow(row)
-        row = ["mean", "mean"]
-        for r in ev.results:
-            row.append(f"{r.mean:.4f}")
-            if r.config.key in PAPER_RMSE:
-                row.append(_fmt_paper(ev.paper_mean(r.config.key), ""))
-        w.writerow(row)
-    with open(paths["sweep_csv"], "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow(["dims", "mean", *ev.actuators])
-        for n, row in zip(ev.sweep_dims, ev.sweep_rmse):
-            w.writerow([n, f"{row.mean():.4f}", *(f"{v:.4f}" for v in row)])
-    paths["json"].write_text(json.dumps(ev.to_dict(), indent=2) + "\n", encoding="utf-8")
-    paths["md"].write_text(markdown(ev, analysis_png), encoding="utf-8")
-    plot_rmse(ev, paths["png"])
-    plot_sweep(ev, paths["sweep_png"])
-    return paths
-
-
-def markdown(ev: Evaluation, analysis_png: str | None = None) -> str:
-    keys = [k for k in PAPER_KEYS if _has(ev, k)]
-    extra = [r for r in ev.results if r.config.key not in PAPER_KEYS]
-    hdr = ["Act."]
-    for k in keys:
-        hdr += [ev.result(k).config.label, "paper"]
-    hdr += [r.config.label for r in extra]
-    lines = [f"# Evaluation of `{ev.dataset}`", "",
-             f"Head `{ev.head}`, features `{ev.extractor}`, {ev.n_train} train / {ev.n_test} test random holds "
-             f"(split by hold, seed {ev.seed}). Test RMSE per actuator; \"paper\" is Heisler & "
-             f"Becker-Asano (2024), Table 2, on the real A-Lab head.", "",
-             "| " + " | ".join(hdr) + " |", "|" + "---|" * len(hdr)]
-    for i, lbl in enumerate(ev.labels):
-        cells = [lbl]
-        for k in keys:
-            cells += [f"{ev.result(k).rmse[i]:.2f}", _fmt_paper(ev.paper(k)[i], "-")]
-        cells += [f"{r.rmse[i]:.2f}" for r in extra]
-        lines.append("| " + " | ".join(cells) + " |")
-    cells = ["**mean**"]
-    for k in keys:
-        cells += [f"**{ev.result(k).mean:.2f}**", _fmt_paper(ev.paper_mean(k), "-")]
-    cells += [f"**{r.mean:.2f}**" for r in extra]
-    lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", *[f"- {v}" for v in verdict_lines(ev)], ""]
-    lines.append("Models:")
-    lines += [f"- {r.config.label}: {r.n_features} inputs, fit {r.fit_seconds:.1f} s"
-              + (f", chosen {_jsonable(r.best_params)}" if r.best_params else "") for r in ev.results]
-    lines += ["", "![RMSE per actuator](rmse.png)", "", "![PCA sweep](pca_sweep.png)", ""]
-    if analysis_png:
-        lines += [f"![Actuator x AU correlations]({analysis_png})", ""]
-    return "\n".join(lines)
-
-
-def plot_rmse(ev: Evaluation, path: Path) -> Path:
-    """Grouped bars: test RMSE per actuator and configuration, the paper's figures as markers."""
-    k = len(ev.actuators)
-    n = len(ev.results)
-    with saved_figure(path, (max(8.0, 1.1 * k + 2), 4.5)) as (fig, ax):
-        width = 0.8 / n
-        x = np.arange(k)
-        for j, r in enumerate(ev.results):
-            pos = x - 0.4 + width * (j + 0.5)
-            ax.bar(pos, r.rmse, width, label=f"{r.config.label} ({r.mean:.1f})")
-            paper = ev.paper(r.config.key)
-            pts = [(p_x, p) for p_x, p in zip(pos, paper) if p is not None]
-            if pts:
-                ax.plot([p[0] for p in pts], [p[1] for p in pts], "k_", markersize=8,
-                        label="paper (Table 2)" if j == 0 else None)
-        ax.set_xticks(x, ev.labels, rotation=30, ha="right", fontsize=8)
-        ax.set_ylabel("test RMSE")
-        ax.set_title(f"Test RMSE per actuator ({ev.extractor}, {ev.n_test} test holds)", fontsize=10)
-        ax.legend(fontsize=7, ncol=2)
-    return path
-
-
-def plot_sweep(ev: Evaluation, path: Path) -> Path:
-    """Test RMSE of distances + PCA + LR against the number of PCA dimensions."""
-    with saved_figure(path, (7, 4.2)) as (fig, ax):
-        if ev.sweep_dims:
-            for i, lbl in enumerate(ev.labels):
-                ax.plot(ev.sweep_dims, ev.sweep_rmse[:, i], lw=0.8, alpha=0.5, label=lbl)
-            ax.plot(ev.sweep_dims, ev.sweep_rmse.mean(axis=1), "k-o", lw=2, ms=3, label="mean")
-        ax.axvline(27, color="grey", ls="--", lw=1)
-        ax.text(27.3, ax.get_ylim()[1] * 0.95, "paper: 27", fontsize=8, color="grey", va="top")
-        ax.set_xlabel("PCA dimensions")
-        ax.set_ylabel("test RMSE")
-        ax.set_title("Distances + PCA + LR: RMSE against dimensions", fontsize=10)
-        ax.legend(fontsize=6, ncol=2)
-    return path

@@ -9,9 +9,16 @@ A model file is a ZIP archive with two members:
 ``pipeline.skops``      the fitted scikit-learn estimator, written with :mod:`skops.io`.
 
 Why not pickle: unpickling runs whatever code the file names.  ``skops.io`` rebuilds objects from a
-schema and refuses types it does not trust; we pass it only the types of :data:`ALLOWED_TYPES` (an
+schema and refuses types it does not trust; we pass it only the types of :func:`allowed_types` (an
 explicit allow-list on top of skops' own list of safe scikit-learn and numpy types), never
-``trusted=True``.  A file that names any other type is refused before anything is built.
+``trusted=True``.  A file that names any other type is refused before anything is built.  The
+allow-list is :data:`BASE_TYPES` plus the ``skops_types`` every registered regressor kind declares
+(:class:`faceapp.learn.regressor.RegressorKind`), so a plugin's regressor loads without an edit of the
+core, and a type no installed plugin vouches for is still refused.
+
+The feature kind is stored by name with its fitted state (``feature_params``, written by the kind's
+``save_state``); :meth:`Model.features` finds the kind in the feature-kind registry and rebuilds the
+model's input from a live observation, whichever plugin the kind comes from.
 
 The checksum catches a pipeline that was edited or corrupted after saving (a flipped coefficient is
 not a security hole, but a model that silently predicts something else is); it is not a signature:
@@ -26,40 +33,50 @@ import zipfile
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
 
 from faceapp import __version__
-from faceapp.util.errors import UserError
+from faceapp.util.errors import OutputExistsError, UserError
 from faceapp.util.files import atomic_write, check_out_file
+
+if TYPE_CHECKING:
+    from faceapp.features.kinds import FeatureKind
+    from faceapp.plugins import Registries
 
 FORMAT = "faceapp-model"
 FORMAT_VERSION = 1
 MANIFEST = "faceapp-model.json"
 PIPELINE = "pipeline.skops"
 
-ALLOWED_TYPES: tuple[str, ...] = (
-    # Adam / SGD state kept on a fitted MLPRegressor.
-    "sklearn.neural_network._stochastic_optimizers.AdamOptimizer",
-    "sklearn.neural_network._stochastic_optimizers.SGDOptimizer",
-    # Gaussian-process kernels (the ``gp`` regressor).
-    "sklearn.gaussian_process.kernels.ConstantKernel",
-    "sklearn.gaussian_process.kernels.Product",
-    "sklearn.gaussian_process.kernels.RBF",
-    "sklearn.gaussian_process.kernels.Sum",
-    "sklearn.gaussian_process.kernels.WhiteKernel",
-)
-"""Types trusted in addition to skops' defaults (which cover scikit-learn estimators and numpy
-arrays).  Extend this tuple, not the load call, when a new built-in regressor needs a new type."""
+BASE_TYPES: tuple[str, ...] = ()
+"""Types the core itself trusts on top of skops' defaults (which cover scikit-learn's estimators,
+scalers, PCA and pipelines, and numpy arrays): none so far.  A regressor that needs more (an MLP's
+optimiser state, a Gaussian process's kernels) declares them in its ``RegressorKind.skops_types``."""
+
+
+def allowed_types(reg: Registries | None = None) -> frozenset[str]:
+    """The allow-list: :data:`BASE_TYPES` and the ``skops_types`` of every registered regressor kind."""
+    if reg is None:
+        from faceapp.plugins import registries
+
+        reg = registries()
+    types = set(BASE_TYPES)
+    for kind in reg.regressors:
+        types.update(getattr(kind, "skops_types", ()))
+    return frozenset(types)
 
 
 @dataclass
 class Model:
-    """A loaded (or just trained) model: the fitted estimator and its metadata."""
+    """A loaded (or just trained) model: the fitted estimator and its metadata.
+
+    ``reg`` is where its feature kind is looked up (by default the process-wide registries)."""
 
     estimator: Any
     meta: dict[str, Any] = field(default_factory=dict)
+    reg: Registries | None = field(default=None, repr=False, compare=False)
 
     @property
     def actuators(self) -> list[str]:
@@ -70,38 +87,53 @@ class Model:
     def feature_kind(self) -> str:
         return str(self.meta.get("feature_kind", ""))
 
+    @property
+    def transfers(self) -> bool:
+        """Whether the model can be fed a human face (its feature kind's ``transfers``)."""
+        return bool(self._kind.transfers)
+
     def features(self, observation: Any, image: np.ndarray | None = None) -> np.ndarray:
         """The model's input vector for one frame: its feature kind built from ``observation`` (a
-        :class:`~faceapp.data.observation.Observation`), restricted to the columns it was trained on
-        (AUs left out in training stay out).  ``appearance`` models also need the frame ``image``.
-        NaN when the frame has no face."""
-        from faceapp.features import kinds as feat
-        from faceapp.learn import training as learning
-
-        kind = self.feature_kind
-        if kind == learning.APPEARANCE:
-            if image is None:
-                raise UserError("an appearance model needs the camera frame as well as the landmarks")
-            spec = self._appearance_spec
-            gray = learning.appearance_gray(np.asarray(image), spec.scale)
-            return learning.appearance_vector(gray, observation.landmarks_2d, spec)
-        return feat.build(kind, observation)[0][self._columns]
+        :class:`~faceapp.data.observation.Observation`) with the state saved at training time,
+        restricted to the columns it was trained on (AUs left out in training stay out).  Kinds
+        that need pixels (``appearance``) also need the frame ``image``.  NaN when the frame has no
+        face."""
+        kind = self._kind
+        if kind.needs_image and image is None:
+            raise UserError(f"a {kind.name} model needs the camera frame as well as the landmarks")
+        x = np.asarray(kind.from_observation(observation, self._feature_state, image), dtype=float)
+        return x[self._columns]
 
     # What the per-frame calls need from the metadata, worked out on first use, not on every frame.
     @cached_property
-    def _appearance_spec(self) -> Any:
-        from faceapp.learn.training import AppearanceSpec
+    def _kind(self) -> FeatureKind:
+        if self.reg is None:
+            from faceapp.plugins import registries
 
-        return AppearanceSpec.from_dict(self.meta["feature_params"])
+            reg = registries()
+        else:
+            reg = self.reg
+        try:
+            return reg.feature_kinds.get(self.feature_kind)
+        except UserError as exc:
+            raise UserError(f"this model was trained on feature kind {self.feature_kind!r}, which no "
+                            f"installed plugin provides ({exc})") from None
+
+    @cached_property
+    def _feature_state(self) -> Any:
+        return self._kind.load_state(self.meta.get("feature_params"))
 
     @cached_property
     def _columns(self) -> list[int]:
         """Positions of the trained feature columns in the full vector of the model's kind."""
-        from faceapp.features.kinds import feature_names
-
-        names = feature_names(self.feature_kind)
+        names = self._kind.columns(self._feature_state)
         index = {n: i for i, n in enumerate(names)}
-        return [index[n] for n in self.meta.get("feature_names") or names]
+        wanted = self.meta.get("feature_names") or names
+        missing = [n for n in wanted if n not in index]
+        if missing:
+            raise UserError(f"this model's feature columns ({', '.join(missing[:3])}, ...) are not columns "
+                            f"of feature kind {self.feature_kind!r} as installed; was the kind changed?")
+        return [index[n] for n in wanted]
 
     @cached_property
     def _head(self) -> Any:
@@ -139,7 +171,7 @@ def save_model(path: str | Path, estimator: Any, meta: Mapping[str, Any], overwr
 
     path = Path(path)
     if path.exists() and not overwrite:
-        raise UserError(f"{path} already exists; choose another --out or pass --force to replace it")
+        raise OutputExistsError(f"model file {path} already exists; choose another name, or allow replacing it")
     if path.is_dir():
         raise UserError(f"{path} is a folder; give a file name for the model")
     blob = sio.dumps(estimator)
@@ -168,8 +200,11 @@ def check_model_out(path: str | Path, overwrite: bool = False) -> Path:
     return check_out_file(path, overwrite, example="model.faceapp")
 
 
-def load_model(path: str | Path) -> Model:
-    """Read a model file; a missing, foreign, tampered or unsafe file raises :class:`UserError`."""
+def load_model(path: str | Path, reg: Registries | None = None) -> Model:
+    """Read a model file; a missing, foreign, tampered or unsafe file raises :class:`UserError`.
+
+    ``reg`` (by default the process-wide registries) supplies the allow-list's regressor types and,
+    later, the model's feature kind."""
     import skops.io as sio
 
     path = Path(path)
@@ -209,10 +244,12 @@ def load_model(path: str | Path) -> Model:
     except Exception as exc:  # noqa: BLE001 - skops raises various errors on malformed input
         raise UserError(f"{path}: the pipeline is not a valid skops file ({type(exc).__name__}: {exc})") \
             from None
-    unknown = sorted(t for t in untrusted if t not in ALLOWED_TYPES)
+    allowed = allowed_types(reg)
+    unknown = sorted(t for t in untrusted if t not in allowed)
     if unknown:
         raise UserError(f"{path}: refusing to load: the pipeline names type(s) not on faceapp's allow-list: "
-                        f"{', '.join(unknown)}")
+                        f"{', '.join(unknown)} (a regressor plugin declares the types its models need in "
+                        f"RegressorKind.skops_types; is the plugin that trained this model installed?)")
     try:
         estimator = sio.loads(blob, trusted=list(untrusted))
     except Exception as exc:  # noqa: BLE001
@@ -223,7 +260,7 @@ def load_model(path: str | Path) -> Model:
     meta = manifest.get("meta")
     if not isinstance(meta, dict):
         raise UserError(f"{path}: the manifest has no metadata")
-    return Model(estimator, meta)
+    return Model(estimator, meta, reg=reg)
 
 
 def read_manifest(path: str | Path) -> dict[str, Any]:

@@ -17,7 +17,6 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Sequence
@@ -30,11 +29,12 @@ from faceapp.data.dataset import Dataset
 from faceapp.util.errors import UserError
 from faceapp.data.featurefile import FeatureTable, read_features
 from faceapp.hardware.head import Head
+from faceapp.learn.correlation_stats import unmoved_au_columns
 
 APPEARANCE = "appearance"
-FEATURE_KINDS: tuple[str, ...] = (*feat.FEATURE_KINDS, APPEARANCE)
-"""The paper's three kinds (:mod:`faceapp.features.kinds`) and ours, ``appearance`` (see below)."""
-PAPER_KINDS: tuple[str, ...] = tuple(feat.FEATURE_KINDS)
+"""Our feature kind (:mod:`faceapp.features.appearance`), the input of ``faceapp evaluate``'s "ours"."""
+PAPER_KINDS: tuple[str, ...] = ("aus", "landmarks", "distances")
+"""The paper's three feature kinds: the configurations of its RMSE table."""
 MIN_HOLDS = 30
 """Fewer usable random holds than this cannot train nine actuators and test them (and leave the MLP
 grid search too few samples per fold for its early-stopping split)."""
@@ -58,7 +58,7 @@ class TrainingData:
     source: str                   # the dataset folder
     dropped_holds: int = 0        # random holds without any frame with a face
     frames_per_hold: np.ndarray | None = None  # (n,) frames with a face behind each mean
-    params: dict[str, Any] | None = None       # kind-specific settings a model must keep (appearance)
+    params: dict[str, Any] | None = None       # the kind's fitted state as saved (FeatureKind.save_state)
 
     def __len__(self) -> int:
         return int(self.X.shape[0])
@@ -115,14 +115,21 @@ def read_feature_table(ds: Dataset, extractor: str) -> FeatureTable:
 
 
 def load_training_data(path: str | Path, kinds: Sequence[str] = PAPER_KINDS, extractor: str | None = None,
-                       ds: Dataset | None = None, table: FeatureTable | None = None
+                       ds: Dataset | None = None, table: FeatureTable | None = None, reg: Any = None
                        ) -> dict[str, TrainingData]:
-    """Hold-averaged training data of each feature kind in ``kinds`` (by default the paper's three;
-    ``appearance`` also reads the frames); the feature file is read once.
+    """Hold-averaged training data of each feature kind in ``kinds`` (by default the paper's three);
+    the feature file is read once.
 
-    Each kind keeps only its own usable holds; use :func:`common_holds` to line several kinds up on
-    the same samples.
+    Kinds are looked up in the feature-kind registry (``reg``, by default the process-wide one), so a
+    plugin's kind is loaded like a built-in one; a kind's fitted state (``appearance``'s crop) is
+    kept in :attr:`TrainingData.params` for the model file.  Each kind keeps only its own usable
+    holds; use :func:`common_holds` to line several kinds up on the same samples.
     """
+    if reg is None:
+        from faceapp.plugins import registries
+
+        reg = registries()
+    feature_kinds = [reg.feature_kinds.get(kind) for kind in kinds]  # unknown names fail before any work
     ds = ds or open_dataset(path)
     extractor = choose_extractor(ds, extractor)
     table = table if table is not None else read_feature_table(ds, extractor)
@@ -133,162 +140,26 @@ def load_training_data(path: str | Path, kinds: Sequence[str] = PAPER_KINDS, ext
     learned = [head.index(n) for n in head.learned_names]
     rows = np.concatenate([h.rows for h in holds])
     sub = table.rows(rows)
+    frame_names = ds.samples().frame
+    frame_paths = [ds.frame_path(str(frame_names[r])) for r in rows]
     offsets = np.cumsum([0] + [len(h.rows) for h in holds])
     local = [np.arange(offsets[i], offsets[i + 1]) for i in range(len(holds))]
     Y_all = np.array([h.values[learned] for h in holds], dtype=float)
     steps = np.array([h.step for h in holds], dtype=np.int64)
     out: dict[str, TrainingData] = {}
-    for kind in kinds:
-        params = None
-        if kind == APPEARANCE:
-            spec = appearance_spec(table, ds)
-            frames = appearance_frames(ds, rows, sub, spec)
-            names = [f"px_{i}" for i in range(spec.size * spec.size)]
-            params = spec.to_dict()
-        elif kind in feat.FEATURE_KINDS:
-            frames = feat.build(kind, sub)
-            names = feat.feature_names(kind)
-        else:
-            raise UserError(f"unknown feature kind {kind!r}; known: {', '.join(FEATURE_KINDS)}")
+    for kind in feature_kinds:
+        state = kind.fit(ds, table)
+        frames = kind.from_table(sub, state, frame_paths)
         means, counts = feat.hold_average(frames, local)
         ok = counts > 0
         if int(ok.sum()) < MIN_HOLDS:
             raise UserError(f"{ds.features_path(extractor)}: only {int(ok.sum())} of {len(holds)} random holds "
                             f"have a detected face; at least {MIN_HOLDS} are needed to learn")
-        out[kind] = TrainingData(means[ok], Y_all[ok], steps[ok], list(head.learned_names), kind,
-                                 names, extractor, head, str(ds.path),
-                                 dropped_holds=int((~ok).sum()), frames_per_hold=counts[ok], params=params)
+        out[kind.name] = TrainingData(means[ok], Y_all[ok], steps[ok], list(head.learned_names), kind.name,
+                                      kind.columns(state), extractor, head, str(ds.path),
+                                      dropped_holds=int((~ok).sum()), frames_per_hold=counts[ok],
+                                      params=kind.save_state(state))
     return out
-
-
-# -- appearance: our feature kind -------------------------------------------------------------------
-#
-# The landmark features carry the extractor's error: on the simulated head dlib68's hold-averaged
-# landmarks are off by about as much as the actuators move them (a bias that depends on the image,
-# so averaging frames does not remove it), which is why every landmark model levels off near the
-# same RMSE.  The pixels themselves hold far more: this kind is the face's grey-level appearance,
-# the way OpenFace estimates AUs (appearance on a face aligned by its landmarks), but regressed on
-# the actuators directly.  Each frame is decoded at half resolution, warped by the similarity
-# transform that puts the rigid landmarks (eye corners, nose, temples: ``APPEARANCE_ANCHORS``)
-# where they sit in the dataset's mean neutral face, cropped to ``APPEARANCE_SIZE`` squared pixels
-# and normalised to zero mean and unit variance (robust to exposure changes); the frames of a hold
-# are averaged like the other kinds.  It needs the frames and 2D landmarks, and it describes this
-# head's own face: it is the best model of the head, not a representation that transfers to a human
-# face (for mirroring a person, use the landmark kinds).
-
-APPEARANCE_SIZE = 48
-APPEARANCE_ANCHORS: tuple[int, ...] = (0, 16, 27, 28, 29, 30, 31, 33, 35, 36, 39, 42, 45)
-APPEARANCE_SCALE = 2
-"""Frames are decoded at 1/2 resolution (a 640x480 frame: the face about 130 px wide)."""
-APPEARANCE_PAD = (0.08, 0.22, 0.08, 0.06)
-"""Crop margins around the neutral landmarks' box (left, top, right, bottom; fractions of the box
-size): more at the top, where raised brows go."""
-
-
-@dataclass(frozen=True)
-class AppearanceSpec:
-    """Where the rigid landmarks go in the crop: fixed per dataset, stored in the model file."""
-
-    size: int
-    anchors: tuple[int, ...]
-    target: np.ndarray   # (len(anchors), 2) positions in the crop
-    scale: int = APPEARANCE_SCALE
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"size": self.size, "anchors": list(self.anchors), "target": self.target.round(4).tolist(),
-                "scale": self.scale}
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "AppearanceSpec":
-        return cls(int(d["size"]), tuple(int(a) for a in d["anchors"]), np.asarray(d["target"], dtype=float),
-                   int(d.get("scale", APPEARANCE_SCALE)))
-
-
-def appearance_spec(table: FeatureTable, ds: Dataset, size: int = APPEARANCE_SIZE) -> AppearanceSpec:
-    """The crop geometry from the mean 2D landmarks of the neutral holds (neither train nor test;
-    the random holds are used only if a dataset has no neutral hold with a face)."""
-    table.require("landmarks_2d", why="the appearance features are aligned by 2D landmarks")
-    l2 = table.landmarks_2d
-    ok = table.success & np.isfinite(l2).all(axis=(1, 2))
-    neutral = np.concatenate([h.rows for h in ds.holds(kinds=("neutral",))] or [np.zeros(0, np.int64)])
-    rows = neutral[ok[neutral]] if neutral.size else neutral
-    if rows.size == 0:
-        rows = np.flatnonzero(ok)
-    if rows.size == 0:
-        raise UserError(f"{ds.path}: no frame with a face to align the appearance features by")
-    ref = l2[rows].mean(axis=0)
-    lo, hi = ref.min(axis=0), ref.max(axis=0)
-    w, h = hi - lo
-    pl, pt, pr, pb = APPEARANCE_PAD
-    x0, y0, x1, y1 = lo[0] - pl * w, lo[1] - pt * h, hi[0] + pr * w, hi[1] + pb * h
-    side = max(x1 - x0, y1 - y0)
-    origin = np.array([(x0 + x1 - side) / 2, (y0 + y1 - side) / 2])
-    target = (ref[list(APPEARANCE_ANCHORS)] - origin) * (size / side)
-    return AppearanceSpec(size, APPEARANCE_ANCHORS, target)
-
-
-def similarity(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """The 2x3 least-squares similarity transform (rotation, scale, shift) taking ``src`` to ``dst``
-    (Umeyama 1991); deterministic, unlike a RANSAC fit."""
-    mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
-    a, b = src - mu_s, dst - mu_d
-    u, sv, vt = np.linalg.svd(b.T @ a / len(src))
-    d = np.diag([1.0, np.sign(np.linalg.det(u @ vt)) or 1.0])
-    rot = u @ d @ vt
-    scale = float(np.trace(np.diag(sv) @ d) / max((a ** 2).sum() / len(src), 1e-12))
-    m = np.empty((2, 3))
-    m[:, :2] = scale * rot
-    m[:, 2] = mu_d - scale * rot @ mu_s
-    return m
-
-
-def appearance_vector(gray: np.ndarray, landmarks_2d: np.ndarray, spec: AppearanceSpec) -> np.ndarray:
-    """One frame's appearance features.  ``gray`` is the frame in grey at ``1/spec.scale`` of the
-    resolution the landmarks are in (see :func:`appearance_gray`); NaN when there are no landmarks."""
-    import cv2
-
-    lm = np.asarray(landmarks_2d, dtype=float)
-    if gray is None or not np.isfinite(lm).all():
-        return np.full(spec.size * spec.size, np.nan)
-    m = similarity(lm[list(spec.anchors)] / spec.scale, spec.target)
-    crop = cv2.warpAffine(gray, m, (spec.size, spec.size), flags=cv2.INTER_LINEAR,
-                          borderMode=cv2.BORDER_REPLICATE).astype(np.float64).ravel()
-    return (crop - crop.mean()) / (crop.std() + 1e-6)
-
-
-def appearance_gray(image: np.ndarray, scale: int = APPEARANCE_SCALE) -> np.ndarray:
-    """A live BGR (or grey) frame reduced the way dataset frames are decoded for appearance."""
-    import cv2
-
-    gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
-    h, w = gray.shape[:2]
-    return cv2.resize(gray, (w // scale, h // scale), interpolation=cv2.INTER_AREA)
-
-
-def appearance_frames(ds: Dataset, rows: np.ndarray, sub: FeatureTable, spec: AppearanceSpec) -> np.ndarray:
-    """Appearance features of the given ``samples.csv`` rows (``sub`` holds their feature rows).
-
-    JPEG frames are decoded straight at half size (``IMREAD_REDUCED_GRAYSCALE_2``), two at a time
-    (OpenCV releases the GIL).  A missing frame file is an error: the dataset is incomplete.
-    """
-    import cv2
-
-    flag = {1: cv2.IMREAD_GRAYSCALE, 2: cv2.IMREAD_REDUCED_GRAYSCALE_2, 4: cv2.IMREAD_REDUCED_GRAYSCALE_4,
-            8: cv2.IMREAD_REDUCED_GRAYSCALE_8}[spec.scale]
-    names = ds.samples().frame
-    l2 = sub.landmarks_2d
-    ok = sub.success
-
-    def one(i: int) -> np.ndarray:
-        if not ok[i]:
-            return np.full(spec.size * spec.size, np.nan)
-        path = ds.frame_path(str(names[rows[i]]))
-        if not path.is_file():
-            raise UserError(f"frame file {path} is missing; the appearance features need the dataset's frames")
-        return appearance_vector(cv2.imread(str(path), flag), l2[i], spec)
-
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        return np.array(list(pool.map(one, range(len(rows)))), dtype=np.float64).reshape(len(rows), -1)
 
 
 def common_holds(data: dict[str, TrainingData]) -> dict[str, TrainingData]:
@@ -313,7 +184,7 @@ def split_by_hold(groups: np.ndarray | Sequence[int], test_fraction: float = 0.2
     test set; rows keep their original order within each side.
     """
     if not 0.0 < test_fraction < 1.0:
-        raise UserError(f"--test-fraction must be between 0 and 1 (exclusive), got {test_fraction}")
+        raise UserError(f"test fraction must be between 0 and 1 (exclusive), got {test_fraction}")
     g = np.asarray(groups)
     uniq = np.unique(g)
     if uniq.size < 2:
@@ -374,8 +245,8 @@ def fit_model(model: str, X: np.ndarray, Y: np.ndarray, pca: int | None = None, 
     if pca is not None:
         limit = min(X.shape[0], X.shape[1])
         if pca < 1 or pca > limit:
-            raise UserError(f"--pca {pca}: must be between 1 and {limit} (the number of features or "
-                            f"training samples, whichever is smaller)")
+            raise UserError(f"PCA dimensions must be between 1 and {limit} (the number of features or "
+                            f"training samples, whichever is smaller), got {pca}")
     est = build_model(model, pca=pca, seed=seed, reg=reg)
     t0 = time.perf_counter()
     with warnings.catch_warnings(), threadpool_limits(limits=1, user_api="blas"):
@@ -395,11 +266,6 @@ def predict(estimator: Any, X: np.ndarray) -> np.ndarray:
     return y.reshape(y.shape[0], -1)
 
 
-def au_names_of(columns: Sequence[str]) -> list[str]:
-    """``AU01`` for ``AU01_r`` (feature column names of the ``aus`` kind)."""
-    return [c[:-2] if c.endswith("_r") else c for c in columns]
-
-
 def train_model(dataset: str | Path, features: str, model: str, pca: int | None = None,
                 extractor: str | None = None, seed: int = 0, test_fraction: float = 0.2,
                 keep_all_aus: bool = False, reg: Any = None) -> tuple[Any, dict[str, Any]]:
@@ -412,9 +278,8 @@ def train_model(dataset: str | Path, features: str, model: str, pca: int | None 
     """
     from datetime import datetime, timezone
 
-    from faceapp.learn.correlation import unmoved_au_columns
 
-    data = load_training_data(dataset, kinds=(features,), extractor=extractor)[features]
+    data = load_training_data(dataset, kinds=(features,), extractor=extractor, reg=reg)[features]
     train_rows, test_rows = split_by_hold(data.holds, test_fraction, seed)
     excluded: list[str] = []
     if features == "aus" and not keep_all_aus:

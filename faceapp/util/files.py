@@ -63,23 +63,23 @@ def atomic_write(path: str | Path, binary: bool = False, newline: str | None = N
 
 
 def check_out_file(path: str | Path, overwrite: bool = False, example: str = "output") -> Path:
-    """Refuse an unusable ``--out`` file before any work is done: a folder, an existing file
+    """Refuse an unusable output file before any work is done: a folder, an existing file
     (unless ``overwrite``), a missing, non-folder or unwritable parent.  Parents are never created,
     so a typo in a path does not scatter folders; a full disk can still fail the write later."""
-    from faceapp.util.errors import UserError
+    from faceapp.util.errors import OutputExistsError, UserError
 
     path = Path(path)
     if path.is_dir():
-        raise UserError(f"--out {path} is a folder; give a file name such as {path / example}")
+        raise UserError(f"output file {path} is a folder; give a file name such as {path / example}")
     if path.exists() and not overwrite:
-        raise UserError(f"--out {path} already exists; choose another name or pass --force to replace it")
+        raise OutputExistsError(f"output file {path} already exists; choose another name, or allow replacing it")
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.exists():
-        raise UserError(f"--out {path}: folder {folder} does not exist")
+        raise UserError(f"output file {path}: folder {folder} does not exist")
     if not folder.is_dir():
-        raise UserError(f"--out {path}: {folder} is a file, not a folder")
+        raise UserError(f"output file {path}: {folder} is a file, not a folder")
     if not os.access(folder, os.W_OK | os.X_OK):
-        raise UserError(f"--out {path}: folder {folder} is not writable")
+        raise UserError(f"output file {path}: folder {folder} is not writable")
     return path
 
 

@@ -37,9 +37,10 @@ from faceapp.util.errors import UserError
 from faceapp.hardware.head import Head, is_int
 from faceapp.hardware.transport import Transport
 
+from .deform import shared_deformer
 from .params import CAMERA
 from .render import Renderer
-from .world import SimWorld, shared_deformer
+from .world import SimWorld
 
 OPTIONS: dict[str, tuple[type, str]] = {
     "stale": (int, "frames in the driver buffer (>= 0)"),

@@ -15,29 +15,31 @@ from importlib.resources import files
 import cv2
 import numpy as np
 
+from faceapp.features import landmarks as lmk
+from faceapp.features.landmarks import LEFT_EYE, RIGHT_EYE  # noqa: F401 - .cuts takes them from here
+
 from .params import CAMERA, DEFORM, DeformParams
 
 PACKAGE = __name__.rsplit(".", 1)[0]
 
 REGIONS: dict[str, tuple[int, ...]] = {
-    "jaw_line": tuple(range(0, 17)),
-    "chin": (6, 7, 8, 9, 10),
-    "brows": tuple(range(17, 27)),
-    "inner_brows": (20, 21, 22, 23),
-    "nose": tuple(range(27, 36)),
-    "nostrils": (31, 32, 33, 34, 35),
-    "eyes": tuple(range(36, 48)),
-    "upper_lids": (37, 38, 43, 44),
-    "lower_lids": (40, 41, 46, 47),
-    "mouth": tuple(range(48, 68)),
-    "mouth_corners": (48, 54, 60, 64),
-    "upper_lip": (49, 50, 51, 52, 53, 61, 62, 63),
-    "lower_lip": (55, 56, 57, 58, 59, 65, 66, 67),
+    "jaw_line": lmk.JAW,
+    "chin": lmk.CHIN,
+    "brows": lmk.BROWS,
+    "inner_brows": lmk.INNER_BROWS,
+    "nose": lmk.NOSE,
+    "nostrils": lmk.LOWER_NOSE,
+    "eyes": lmk.EYES,
+    "upper_lids": lmk.UPPER_LIDS,
+    "lower_lids": lmk.LOWER_LIDS,
+    "mouth": lmk.MOUTH,
+    "mouth_corners": lmk.MOUTH_CORNERS,
+    "upper_lip": lmk.UPPER_LIP,
+    "lower_lip": lmk.LOWER_LIP,
 }
-"""Named groups of 0-based iBUG-68 landmark indices."""
-
-RIGHT_EYE = (36, 37, 38, 39, 40, 41)   # subject's right eye, on the image left
-LEFT_EYE = (42, 43, 44, 45, 46, 47)
+"""The groups of 0-based iBUG-68 landmark indices (:mod:`faceapp.features.landmarks`) under the
+names the simulator's docs and tests use.  ``RIGHT_EYE`` (the subject's right, on the image left)
+and ``LEFT_EYE`` are imported from there too."""
 
 
 @dataclass(frozen=True)
@@ -120,7 +122,7 @@ def anchors(lm: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     h, w = size
     center = _head_center(lm)
     ring = []
-    contour = np.vstack([lm[0:17], lm[[26, 25, 24, 19, 18, 17]]])
+    contour = np.vstack([lm[list(lmk.JAW)], lm[[26, 25, 24, 19, 18, 17]]])
     for p in contour:
         ring.append(center + (p - center) * 1.45)
     iod = _iod(lm)

@@ -89,6 +89,8 @@ CHANNELS: tuple[str, ...] = (
     # neck, in degrees at channel value 1 (see DeformParams)
     "yaw", "pitch", "roll",
 )
+CH: dict[str, int] = {name: i for i, name in enumerate(CHANNELS)}
+"""The index of each channel in a channel vector."""
 
 DRIVE: dict[str, dict[str, float]] = {
     "upper_eyelid_down": {"lid_upper": 1.0, "brow_pull": 0.6, "lip_purse": 0.10, "lip_part": 0.12},

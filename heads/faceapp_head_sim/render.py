@@ -21,8 +21,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .deform import CH, Deformer
-from .params import CAMERA, CameraParams
+from faceapp.features.landmarks import INNER_LIPS, LEFT_EYE, RIGHT_EYE
+
+from .deform import Deformer, shared_deformer
+from .params import CAMERA, CH, CameraParams
 
 NOISE_MARGIN = 48
 
@@ -46,8 +48,6 @@ class Renderer:
 
     def __init__(self, deformer: Deformer | None = None, camera: CameraParams = CAMERA, seed: int = 0):
         if deformer is None:
-            from .world import shared_deformer
-
             deformer = shared_deformer()
         self.deformer = deformer
         self.face = deformer.face
@@ -78,14 +78,14 @@ class Renderer:
         d = self.deformer
         coarse = d.coarse_map(ch)
         geo, boxes = _geometry(d, ch, coarse, self.cam)
-        mouth_open = d.mouth_open(ch)
-        warp = d.apply_mouth(coarse, ch) if mouth_open else coarse
+        mouth_open = d.cuts.mouth_open(ch)
+        warp = d.cuts.apply_mouth(coarse, ch) if mouth_open else coarse
         full = self._upsample(warp)
-        d.apply_eyes(full, ch, boxes)
+        d.cuts.apply_eyes(full, ch, boxes)
         img = self._remap(full, warp, boxes)
         if mouth_open:
-            box = _box(geo.landmarks_2d[60:68], self.cam)   # the gap: inner lips, down to the lower lip
-            self._paint_mouth(img, d.mouth_gap(coarse, ch, box), box)
+            box = _box(geo.landmarks_2d[list(INNER_LIPS)], self.cam)   # the gap: inner lips, down to the lower lip
+            self._paint_mouth(img, d.cuts.mouth_gap(coarse, ch, box), box)
         self._lid_shadow(img, ch, geo)
         if noise:
             img = self._sensor(img, t, frame_index)
@@ -143,7 +143,7 @@ class Renderer:
     def _paint_mouth(self, img: np.ndarray, gap: tuple[np.ndarray, np.ndarray],
                      box: tuple[int, int, int, int]) -> None:
         """Blend the inner mouth's colour (dark under the teeth, redder toward the lower lip) into
-        the gap; ``gap`` is (alpha, depth) over ``box`` from :meth:`Deformer.mouth_gap`."""
+        the gap; ``gap`` is (alpha, depth) over ``box`` from :meth:`~faceapp_head_sim.cuts.Cuts.mouth_gap`."""
         alpha, depth = gap
         rows = np.flatnonzero(alpha.max(axis=1) > 0)
         if not rows.size:
@@ -164,7 +164,7 @@ class Renderer:
         if amount < 0.02:
             return
         lm = geo.landmarks_2d
-        for idx in ((36, 37, 38, 39), (42, 43, 44, 45)):
+        for idx in (RIGHT_EYE[:4], LEFT_EYE[:4]):     # the corners and the upper lid between them
             pts = np.round(lm[list(idx)]).astype(np.int32)
             x0, y0 = np.maximum(pts.min(axis=0) - 3, 0)
             x1, y1 = pts.max(axis=0) + 4
@@ -213,8 +213,8 @@ def geometry_only(d: Deformer, ch: np.ndarray, cam: CameraParams = CAMERA) -> Ge
 def _geometry(d: Deformer, ch: np.ndarray, coarse: np.ndarray, cam: CameraParams):
     """Landmarks (after the exact cut operations, then through the inverted map) and the output
     boxes of the eye and mouth operations (their zone outlines pushed through the same map)."""
-    moved = d.mouth_forward(d.eyes_forward(d.face.landmarks.copy(), ch), ch)
-    zones, keys = d.zone_outlines
+    moved = d.cuts.mouth_forward(d.cuts.eyes_forward(d.face.landmarks.copy(), ch), ch)
+    zones, keys = d.cuts.zone_outlines
     out = d.forward_points(coarse, np.vstack([moved, zones]))
     lm2 = out[:68]
     boxes = {}

@@ -9,7 +9,6 @@ so a :class:`~faceapp.util.clock.VirtualClock` makes headless work instant and r
 from __future__ import annotations
 
 import threading
-from functools import lru_cache
 
 import numpy as np
 
@@ -17,17 +16,10 @@ from faceapp.util.clock import Clock, VirtualClock
 from faceapp.hardware.head import Head
 from faceapp.data.observation import AU_NAMES, Observation
 
-from .deform import Deformer
-from .face import load_face
+from .deform import Deformer, shared_deformer
 from .params import AU_MAP, CHANNELS, DRIVE
 from .physics import ActuatorBank
 from .render import geometry_only
-
-
-@lru_cache(maxsize=1)
-def shared_deformer() -> Deformer:
-    """The precomputed fields (about 0.3 s to build), shared by every world and camera."""
-    return Deformer(load_face())
 
 
 def drive_matrix(head: Head) -> np.ndarray:

@@ -40,6 +40,7 @@ from __future__ import annotations
 import numpy as np
 
 from faceapp.data.observation import AU_NAMES
+from faceapp.features import landmarks as lm
 
 MEASURES = ("brow_inner", "brow_outer", "brow_all", "brow_gap", "eye_open", "lower_lid", "nose_len",
             "upper_lip", "mouth_w", "corner_elev", "lip_thick", "lip_gap", "chin_lip", "jaw")
@@ -50,7 +51,7 @@ FULL_SCALE = {"AU01": 0.12, "AU02": 0.12, "AU04": 0.08, "AU05": 0.06, "AU06": 0.
               "AU20": 0.12, "AU23": 0.06, "AU25": 0.2, "AU26": 0.35, "AU45": 0.7}
 """Change (IOD units, or a fraction for AU07/AU45) that maps to intensity 5."""
 
-EYE_CORNERS = [36, 39, 42, 45]
+EYE_CORNERS = list(lm.EYE_CORNERS)
 
 
 def measures(frontal: np.ndarray) -> np.ndarray:
@@ -65,10 +66,10 @@ def measures(frontal: np.ndarray) -> np.ndarray:
     m = np.array([
         eye_y - y[[21, 22]].mean(),                                      # brow_inner (up +)
         eye_y - y[[17, 18, 25, 26]].mean(),                              # brow_outer (up +)
-        eye_y - y[17:27].mean(),                                         # brow_all (up +)
+        eye_y - y[list(lm.BROWS)].mean(),                                # brow_all (up +)
         abs(x[22] - x[21]),                                              # brow_gap
         np.mean([y[41] - y[37], y[40] - y[38], y[47] - y[43], y[46] - y[44]]),  # eye_open
-        y[[40, 41, 46, 47]].mean() - eye_y,                              # lower_lid (down +)
+        y[list(lm.LOWER_LIDS)].mean() - eye_y,                           # lower_lid (down +)
         y[33] - y[27],                                                   # nose_len
         y[51] - y[33],                                                   # upper_lip
         abs(x[54] - x[48]),                                              # mouth_w

@@ -49,12 +49,13 @@ from faceapp.util.errors import UserError
 from faceapp.features.extractor import Extractor
 from faceapp.features.facemodel import camera_matrix
 from faceapp.features.kinds import frontal_landmarks
+from faceapp.features.landmarks import STABLE
 from faceapp.data.observation import Observation
 
 from .aus import AuEstimator
 from .pose import fit_pose
 
-ANCHOR = np.array([0, 16, 27, 28, 29, 30, 31, 33, 35, 36, 39, 42, 45])
+ANCHOR = np.array(STABLE)
 """Landmarks the predicted box is anchored to: they move little with expressions."""
 
 MIN_IMAGE_PX = 16

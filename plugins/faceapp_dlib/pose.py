@@ -20,9 +20,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from faceapp.features import landmarks as lm
 from faceapp.features.facemodel import MODEL_MM, matrix_to_euler
 
-RIGID = np.array([0, 1, 2, 14, 15, 16, 27, 28, 29, 30, 31, 32, 33, 34, 35, 36, 39, 42, 45])
+RIGID = np.array(lm.JAW[:3] + lm.JAW[-3:] + lm.NOSE + lm.EYE_CORNERS)
 """Landmarks the pose is fitted to (see the module docstring)."""
 
 

@@ -26,7 +26,9 @@ Targets are standardised with ``TransformedTargetRegressor`` for models that are
 (SVR, MLP; the GP normalises its own), so one set of hyperparameters fits actuators of any range.
 
 Only stock scikit-learn classes are used, so a fitted pipeline saves with ``skops.io`` and loads
-again without trusting any project code (:mod:`faceapp.learn.modelfile`).  scikit-learn is imported when a
+again without trusting any project code (:mod:`faceapp.learn.modelfile`); the few that skops does
+not trust by default are declared per kind (``skops_types``: the MLP's optimiser state, the GP's
+kernels), which puts them on the model file's allow-list.  scikit-learn is imported when a
 model is built, not when the plugin loads, so commands that train nothing start fast.
 """
 from __future__ import annotations
@@ -137,15 +139,31 @@ def build_gp(pca: int | None = None, seed: int = 0) -> Any:
     return _pipeline(GaussianProcessRegressor(kernel, normalize_y=True, random_state=seed), pca, whiten=True)
 
 
+MLP_TYPES: tuple[str, ...] = (
+    "sklearn.neural_network._stochastic_optimizers.AdamOptimizer",
+    "sklearn.neural_network._stochastic_optimizers.SGDOptimizer",
+)
+"""The optimiser state a fitted ``MLPRegressor`` keeps."""
+
+GP_TYPES: tuple[str, ...] = (
+    "sklearn.gaussian_process.kernels.ConstantKernel",
+    "sklearn.gaussian_process.kernels.Product",
+    "sklearn.gaussian_process.kernels.RBF",
+    "sklearn.gaussian_process.kernels.Sum",
+    "sklearn.gaussian_process.kernels.WhiteKernel",
+)
+"""The kernel classes of :func:`build_gp` (fitted kernels keep the same classes)."""
+
 KINDS = [
     RegressorKind("mean", "baseline: predicts each actuator's training mean", build_mean),
     RegressorKind("linear", "linear least squares (the paper's LR)", build_linear),
     RegressorKind("ridge", "ridge regression, penalty by leave-one-out CV", build_ridge),
     RegressorKind("svr", "RBF support-vector regression per actuator", build_svr),
     RegressorKind("mlp", "multilayer perceptron, grid search over layers, activation, alpha, "
-                         "learning rate (Auflem et al.)", build_mlp),
+                         "learning rate (Auflem et al.)", build_mlp, skops_types=MLP_TYPES),
     RegressorKind("gp", "Gaussian process (RBF with per-component length scales + noise), fitted by "
-                        "marginal likelihood; give --pca for landmarks/distances", build_gp),
+                        "marginal likelihood; give --pca for landmarks/distances", build_gp,
+                   skops_types=GP_TYPES),
 ]
 
 

@@ -1,0 +1,323 @@
+"""The recording loop: a dataset folder open for writing, filled step by step from the schedule.
+
+Per schedule step (:mod:`faceapp.data.schedule`) the loop sends the pose (``send_now``), waits the
+settle time on the transport's clock (virtual for the simulated head, real for hardware), flushes
+the camera so the next frame shows the commanded pose, and captures the step's frames (``hold_frames``
+for a static hold, one for an interpolation frame).  Frames are written by
+:class:`~faceapp.data.record.writer.RowWriter`; ``dataset.json`` is replaced atomically every
+``meta_interval`` seconds and at the end.  A resumed recording (:meth:`Recording.resume`, repaired by
+:mod:`faceapp.data.record.resume`) continues at the next row, inside a hold if it stopped inside one
+(sending the hold's pose and settling again first).
+
+Stopping (``stop`` event, Ctrl-C) finishes the frames in flight and leaves a consistent dataset
+marked ``aborted``.  A write error (full disk, read-only folder, file too large) stops the recording
+with a :class:`UserError`; rows already written stay, the failed frame is removed and the dataset is
+marked ``aborted`` if ``dataset.json`` can still be written.
+"""
+from __future__ import annotations
+
+import os
+import threading
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+from faceapp import __version__
+from faceapp.data.dataset import (FEATURES_DIR, FORMAT, FRAMES_DIR, META_FILE, SAMPLES_FILE, read_meta, samples_header,
+                                  write_meta)
+from faceapp.data.record.folder import (check_new_folder, folder_bytes, lock_folder, now_iso, oserror_message,
+                                        remove_created)
+from faceapp.data.record.resume import check_same_head, repair
+from faceapp.data.record.settings import RecordSettings
+from faceapp.data.record.writer import TRUTH_EXTRACTOR, RowWriter, truth_path
+from faceapp.data.schedule import Schedule, estimate_seconds, make_schedule
+from faceapp.hardware.camera import FrameSource
+from faceapp.hardware.head import Head, head_from_dict
+from faceapp.hardware.transport import Transport
+from faceapp.util.errors import UserError
+
+
+@dataclass
+class RecordResult:
+    """What a run did."""
+
+    path: Path
+    status: str
+    rows: int             # rows in samples.csv now
+    total: int            # rows of the full schedule
+    rows_this_run: int
+    wall_seconds: float
+    head_seconds: float   # time passed on the transport's clock
+    bytes: int            # size of frames/ + samples.csv + features/
+    reason: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["path"] = str(self.path)
+        return d
+
+
+class Recording:
+    """A dataset folder open for writing: made by :meth:`create` or :meth:`resume`, run by :meth:`run`."""
+
+    def __init__(self, path: Path, meta: dict[str, Any], head: Head, settings: RecordSettings, rows_done: int,
+                 created_folder: bool = False, schedule: Schedule | None = None):
+        self.path = path
+        self.meta = meta
+        self.head = head
+        self.settings = settings
+        self.schedule: Schedule = make_schedule(head, settings.schedule) if schedule is None else schedule
+        self.rows_done = rows_done
+        self.created_folder = created_folder
+        self._lock_fd: int | None = None
+
+    @property
+    def truth_path(self) -> Path:
+        """The ground-truth feature file (``features/sim.csv``), written when frames carry ``truth``."""
+        return truth_path(self.path)
+
+    def _lock(self) -> None:
+        self._lock_fd = lock_folder(self.path)
+
+    def close(self) -> None:
+        """Release the folder (the CLI calls this; a garbage-collected Recording releases it too)."""
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    def __enter__(self) -> "Recording":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass
+
+    # -- opening ----------------------------------------------------------------------------------
+    @classmethod
+    def create(cls, out: str | Path, head: Head, settings: RecordSettings, camera: Mapping[str, Any],
+               transport: Mapping[str, Any] | None = None) -> "Recording":
+        """Start a new dataset in ``out`` (which must not exist or be empty)."""
+        out = Path(out)
+        settings.check()
+        check_new_folder(out)
+        made = not out.exists()
+        schedule = make_schedule(head, settings.schedule)  # before touching the disk: bad params fail here
+        meta = {
+            "format": FORMAT,
+            "status": "recording",
+            "app": {"name": "faceapp", "version": __version__},
+            "created": now_iso(),
+            "updated": now_iso(),
+            "head": head.to_dict(),
+            "protocol": settings.protocol_dict(),
+            "seed": int(settings.schedule.seed),
+            "camera": dict(camera),
+            "transport": dict(transport or {}),
+            "frames": settings.frames_dict(),
+            "counts": row_counts(schedule, 0),
+            "planned": schedule.counts(),
+            "sessions": [],
+        }
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            (out / FRAMES_DIR).mkdir()
+            with open(out / SAMPLES_FILE, "x", encoding="utf-8", newline="") as fh:
+                fh.write(",".join(samples_header(head.names)) + "\n")
+                fh.flush()
+                os.fsync(fh.fileno())
+            write_meta(out, meta)
+        except OSError as exc:
+            remove_created(out, made)
+            raise UserError(oserror_message(out, exc)) from None
+        rec = cls(out, meta, head, settings, 0, created_folder=made, schedule=schedule)
+        rec._lock()
+        return rec
+
+    @classmethod
+    def resume(cls, out: str | Path, head: Head | None = None) -> "Recording":
+        """Reopen an interrupted dataset, repaired so that it ends with whole, consistent rows."""
+        out = Path(out)
+        if not out.is_dir():
+            raise UserError(f"cannot resume: {out} is not a dataset folder (it does not exist)")
+        meta = read_meta(out)
+        if meta["status"] == "complete":
+            raise UserError(f"{out} is already complete ({meta.get('counts', {}).get('rows', '?')} rows); "
+                            "nothing to resume")
+        stored = head_from_dict(meta["head"], source=str(out / META_FILE))
+        if head is not None:
+            check_same_head(stored, head, out)
+        settings = RecordSettings.from_meta(meta)
+        rec = cls(out, meta, stored, settings, 0)
+        try:
+            rec._lock()
+            rec.meta = read_meta(out)  # as left by a writer that may have finished meanwhile
+            if rec.meta["status"] == "complete":
+                raise UserError(f"{out} is already complete; nothing to resume")
+            rec.rows_done = repair(out, rec.schedule, settings.image_format)
+        except OSError as exc:
+            rec.close()
+            raise UserError(oserror_message(out, exc)) from None
+        except BaseException:
+            rec.close()
+            raise
+        return rec
+
+    # -- running ----------------------------------------------------------------------------------
+    @property
+    def total(self) -> int:
+        return self.schedule.total_frames
+
+    def estimate_seconds(self, fps: float | None) -> float:
+        """Time left on the head's clock (settle per step + frames at the camera's rate)."""
+        if self.rows_done >= self.total:
+            return 0.0
+        pos, _ = self.schedule.locate(self.rows_done)
+        rest = Schedule(self.head, self.schedule.params, self.schedule.steps[pos:])
+        return estimate_seconds(rest, self.settings.settle, fps)
+
+    def run(self, transport: Transport, camera: FrameSource, *,
+            on_progress: Callable[[int, int], None] | None = None,
+            stop: threading.Event | None = None,
+            workers: int = 2, max_inflight: int = 4,
+            fsync_interval: float = 1.0, meta_interval: float = 5.0) -> RecordResult:
+        """Record the rest of the schedule.
+
+        Returns with status ``complete``, or ``aborted`` when ``stop`` was set or Ctrl-C came (the
+        frames in flight are finished first).  Raises :class:`UserError` for a write error or a
+        camera that ran out of frames, after marking the dataset ``aborted``.
+        """
+        clock = transport.clock
+        first_row = self.rows_done
+        wall0 = time.monotonic()
+        head0 = clock.now()
+        time_base = self._last_time()
+        session = {"started": now_iso(), "first_row": first_row, "app_version": __version__,
+                   "transport": transport.describe(), "camera": camera.describe()}
+        writer = RowWriter(self.path, self.settings, self.rows_done, workers=workers, max_inflight=max_inflight,
+                           fsync_interval=fsync_interval)
+        reason, error = "", None
+        last_meta = time.monotonic()
+
+        def progress() -> None:
+            nonlocal last_meta
+            if on_progress is not None:
+                on_progress(writer.committed, self.total)
+            if time.monotonic() - last_meta > meta_interval:
+                last_meta = time.monotonic()
+                self._save_meta("recording", writer.committed, None, durable=False)
+
+        try:
+            stopped = self._capture(transport, camera, writer, lambda: clock.now() - head0 + time_base,
+                                    stop, progress)
+            if stopped:
+                reason = "stopped"
+            writer.drain()
+        except KeyboardInterrupt:
+            reason = "interrupted"
+            writer.drain(safe=True)
+        except OSError as exc:  # full disk, read-only, file too large: drop what is not whole
+            writer.abandon()
+            error = UserError(oserror_message(self.path, exc))
+            reason = str(error)
+        except BaseException as exc:  # camera ran out or crashed, transport failed: keep whole frames
+            writer.drain(safe=True)
+            error, reason = exc, str(exc) if isinstance(exc, UserError) else f"{type(exc).__name__}: {exc}"
+        finally:
+            writer.close()
+        self.rows_done = writer.committed
+        status = "complete" if self.rows_done == self.total else "aborted"
+        session.update(ended=now_iso(), rows=self.rows_done - first_row, status=status,
+                       **({"reason": reason} if reason else {}))
+        marked = f"dataset marked {status}"
+        try:
+            self._save_meta(status, self.rows_done, session, durable=True)
+        except OSError as exc:
+            marked = f"{META_FILE} could not be updated ({exc.strerror}), its status still says 'recording'"
+            if error is None:
+                error = UserError(oserror_message(self.path, exc))
+        self.close()  # release the folder: this Recording is finished
+        if on_progress is not None:
+            on_progress(self.rows_done, self.total)
+        if isinstance(error, UserError):
+            raise UserError(f"{error}\n{self.rows_done} of {self.total} rows kept, {marked}; fix the cause, "
+                            f"then resume it (`faceapp record --out {self.path} --resume`)") from None
+        if error is not None:
+            raise error  # a programming error stays a traceback (the dataset is consistent all the same)
+        return RecordResult(path=self.path, status=status, rows=self.rows_done, total=self.total,
+                            rows_this_run=self.rows_done - first_row, wall_seconds=time.monotonic() - wall0,
+                            head_seconds=clock.now() - head0, bytes=folder_bytes(self.path), reason=reason)
+
+    def _capture(self, transport: Transport, camera: FrameSource, writer: RowWriter,
+                 elapsed: Callable[[], float], stop: threading.Event | None,
+                 progress: Callable[[], None]) -> bool:
+        """The protocol loop; returns True if stopped early."""
+        if self.rows_done >= self.total:
+            return False
+        pos, idx0 = self.schedule.locate(self.rows_done)
+        for step in self.schedule.steps[pos:]:
+            if stop is not None and stop.is_set():
+                return True
+            transport.send_now(step.values)
+            transport.clock.sleep(self.settings.settle)
+            camera.flush()
+            for idx in range(idx0, step.frames):
+                frame = camera.read()
+                if frame is None:
+                    raise UserError(f"camera {camera.describe()} ran out of frames at row "
+                                    f"{step.row + idx} of {self.total}")
+                writer.submit(step, idx, elapsed(), frame)
+                progress()
+            idx0 = 0
+        return False
+
+    # -- internals --------------------------------------------------------------------------------
+    def _last_time(self) -> float:
+        if not self.rows_done:
+            return 0.0
+        with open(self.path / SAMPLES_FILE, "rb") as fh:
+            fh.seek(max(0, os.path.getsize(self.path / SAMPLES_FILE) - 4096))
+            last = fh.read().rstrip(b"\n").split(b"\n")[-1].decode()
+        try:
+            return float(last.split(",")[3])
+        except (IndexError, ValueError):
+            return 0.0
+
+    def _save_meta(self, status: str, rows: int, session: dict[str, Any] | None, durable: bool) -> None:
+        meta = dict(self.meta)
+        meta["status"] = status
+        meta["updated"] = now_iso()
+        meta["counts"] = row_counts(self.schedule, rows)
+        if self.truth_path.exists():
+            meta["ground_truth"] = f"{FEATURES_DIR}/{TRUTH_EXTRACTOR}.csv"
+        sessions = list(self.meta.get("sessions", []))
+        if session is not None and durable:
+            sessions.append(dict(session))
+            self.meta["sessions"] = sessions
+        meta["sessions"] = sessions
+        write_meta(self.path, meta)
+        if durable:
+            self.meta = meta
+
+
+def row_counts(schedule: Schedule, rows: int) -> dict[str, Any]:
+    """Rows written so far, by kind, and the holds they complete."""
+    by_kind = {"neutral": 0, "interp": 0, "random": 0}
+    holds = {"neutral": 0, "random": 0}
+    steps_done = 0
+    for s in schedule.steps:
+        if s.row >= rows:
+            break
+        n = min(s.frames, rows - s.row)
+        by_kind[s.kind] += n
+        if n == s.frames:
+            steps_done += 1
+            if s.kind in holds:
+                holds[s.kind] += 1
+    return {"rows": rows, "planned_rows": schedule.total_frames, "rows_by_kind": by_kind,
+            "steps_done": steps_done, "planned_steps": len(schedule), "holds_done": holds}

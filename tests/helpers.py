@@ -1,0 +1,103 @@
+"""Helpers shared by several test modules (no tests here)."""
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from faceapp.data.dataset import FRAMES_DIR, SAMPLES_FILE, format_sample_row, frame_name, samples_header, write_meta
+from faceapp.data.observation import Observation
+from faceapp.hardware.camera import Frame, FrameSource
+from faceapp.plugins import registries
+
+BAND = 16  # pixels per actuator band of a PoseCamera frame
+BLANK_ROWS = (3, 9)  # rows of make_dataset whose frames are blank (no face)
+
+
+class PoseCamera(FrameSource):
+    """Films the transport: actuator i is a grey band of value last_sent[i].  ``stale`` frames sit
+    in a driver-like buffer (a read returns the frame taken ``stale`` reads ago) until ``flush``."""
+
+    kind = "pose"
+
+    def __init__(self, transport, stale: int = 0, honour_flush: bool = True, truth: bool = False,
+                 fail_at: int | None = None):
+        self.transport = transport
+        self.clock = transport.clock
+        self.fps = 30.0
+        self.stale = stale
+        self.honour_flush = honour_flush
+        self.truth = truth
+        self.fail_at = fail_at
+        self.buffer: list[tuple[np.ndarray, np.ndarray]] = []
+        self.reads = 0
+
+    def _shoot(self) -> tuple[np.ndarray, np.ndarray]:
+        v = self.transport.last_sent
+        v = self.transport.head.neutral if v is None else v
+        img = np.zeros((48, len(v) * BAND, 3), np.uint8)
+        img[:] = np.repeat(v.astype(np.uint8), BAND)[None, :, None]
+        return img, v.copy()
+
+    def read(self) -> Frame | None:
+        if self.fail_at is not None and self.reads == self.fail_at:
+            raise RuntimeError("camera crashed")
+        self.clock.sleep(1.0 / self.fps)
+        self.buffer.append(self._shoot())
+        img, v = self.buffer.pop(0) if len(self.buffer) > self.stale else self.buffer[0]
+        self.reads += 1
+        truth = None
+        if self.truth:  # landmarks that encode the filmed pose, so features/sim.csv can be checked
+            lm = np.zeros((68, 2))
+            lm[: len(v), 0] = v
+            truth = Observation(success=True, confidence=1.0, landmarks_2d=lm, landmarks_3d=np.zeros((68, 3)),
+                                pose_t=np.zeros(3), pose_r=np.zeros(3), aus=np.zeros(17))
+        return Frame(img, self.clock.now(), self.reads - 1, truth=truth)
+
+    def flush(self) -> None:
+        if self.honour_flush:
+            self.buffer.clear()
+
+
+def make_dataset(folder: Path, rows: int = 12) -> Path:
+    """A small dataset folder in the documented layout: sim frames at a few poses, two blank frames."""
+    reg = registries()
+    head = reg.heads.get("simulated")
+    transport = reg.transports.get("sim").open(head)
+    cam = reg.frame_sources.get("sim").open("sim", head=head, transport=transport)
+    (folder / FRAMES_DIR).mkdir(parents=True)
+    rng = np.random.default_rng(3)
+    lines = [",".join(samples_header(head.names)) + "\n"]
+    for r in range(rows):
+        step, kind = r // 3, ("neutral" if (r // 3) % 2 == 0 else "random")
+        values = head.neutral.astype(float).copy()
+        if kind == "random":
+            for a in head.learned:
+                values[head.index(a.name)] = float(rng.integers(0, 256))
+        if r % 3 == 0:
+            transport.send_now(values)
+            transport.clock.sleep(head.settle)
+            cam.flush()
+        img = cam.read().image
+        if r in BLANK_ROWS:
+            img = np.full_like(img, 40)
+        name = frame_name(r, "jpg")
+        cv2.imwrite(str(folder / FRAMES_DIR / name), img, [cv2.IMWRITE_JPEG_QUALITY, 95])
+        lines.append(format_sample_row(step, kind, r % 3, r / 30, values, name))
+    (folder / SAMPLES_FILE).write_text("".join(lines))
+    write_meta(folder, {"format": 1, "status": "complete", "head": head.to_dict(), "protocol": {}, "seed": 0})
+    cam.close()
+    transport.close()
+    return folder
+
+
+def make_distribution(root: Path, dist: str, module: str, body: str) -> None:
+    """A real installed distribution (dist-info with a `faceapp` entry point) on a sys.path folder."""
+    (root / module).mkdir(parents=True)
+    (root / module / "__init__.py").write_text(textwrap.dedent(body))
+    info = root / f"{dist}-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text(f"[faceapp]\n{module} = {module}\n")
