@@ -73,9 +73,13 @@ def test_transport_clamps_and_closes(plugin_entry, reg):
         wild = head.maxs + 1000.0
         sent = transport.send_now(wild)
         assert np.all(sent <= head.maxs) and np.all(transport.last_sent <= head.maxs)
-        transport.send_now(head.mins - 1000.0)
+        assert transport.writes == 1                 # nothing known before: the first pose goes out as is
+        transport.send_now(head.mins - 1000.0)       # a full-range jump: a ramp through the safety stage
         assert np.all(transport.last_sent >= head.mins)
-        assert transport.writes == 2
+        assert np.allclose(transport.last_sent, head.resolve(head.mins))
+        steps = np.ceil(np.max((head.maxs - head.mins) / np.asarray(head.safety.max_speed))
+                        / transport._ramp_interval() - 1e-9)
+        assert transport.writes >= 1 + steps
     finally:
         transport.close()
     assert transport.closed

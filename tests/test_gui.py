@@ -70,6 +70,28 @@ def test_slider_drag_sends_newest_value_within_rate_limit(qtbot):
     assert w.actuators.rows["jaw_down"].spin.value() == 255
 
 
+def test_a_slider_jump_arrives_as_a_ramp_and_esc_eases_back(qtbot):
+    """The GUI goes through the safety stage: a full-range jump of one slider reaches the head as
+    steps of at most max_speed per transport interval, and Esc ramps back to neutral."""
+    w = make_window(qtbot)
+    transport = w.session.link.transport
+    qtbot.waitUntil(lambda: transport.writes == 1, timeout=3000)
+    log: list[np.ndarray] = []
+    write = transport._write
+    transport._write = lambda pose: (log.append(pose.copy()), write(pose))
+    jaw = w.session.head.index("jaw_down")
+    w.actuators.rows["jaw_down"].slider.setValue(255)
+    qtbot.waitUntil(lambda: sent(w, "jaw_down") == 255.0, timeout=5000)
+    jaws = [p[jaw] for p in log]
+    step = w.session.head.safety.max_speed[jaw] * transport.min_interval
+    assert len(jaws) >= 255 / step - 1 and jaws[0] < 255                 # several intermediate frames
+    assert max(abs(b - a) for a, b in zip([0.0] + jaws, jaws)) <= step + 1e-6
+    qtbot.keyClick(w, Qt.Key.Key_Escape)
+    qtbot.waitUntil(lambda: sent(w, "jaw_down") == 0.0, timeout=5000)
+    back = [p[jaw] for p in log[len(jaws):]]
+    assert len(back) >= 255 / step - 1 and 0 < back[0] < 255
+
+
 @pytest.mark.parametrize("head_name, kind", [("alab-android", "null"), ("simulated", "sim")])
 def test_values_beyond_the_range_are_clamped_before_sending(qtbot, head_name, kind):
     w = make_window(qtbot, head_name, kind)

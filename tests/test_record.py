@@ -74,8 +74,13 @@ def test_complete_dataset_matches_schedule(head, tmp_path):
     assert meta["protocol"]["hold_frames"] == 7 and meta["protocol"]["settle"] == 0.25
     assert meta["app"]["version"] and meta["head"]["head"]["name"] == "alab-android"
     assert ds.head.names == head.names
-    # the virtual clock advanced by the settle time of every step plus one camera frame per row
-    assert res.head_seconds == pytest.approx(len(sched) * 0.25 + len(s) / 30.0)
+    # the virtual clock advanced by the settle time of every step plus one camera frame per row,
+    # plus the ramps the safety stage makes of the steps between poses (at most one transport
+    # interval per max_speed step of the largest move)
+    base = len(sched) * 0.25 + len(s) / 30.0
+    ramp = len(sched) * np.ceil(np.max(np.abs(np.diff(sched.values, axis=0)) / np.asarray(head.safety.max_speed), initial=0)
+                                * 30.0) / 30.0
+    assert base <= res.head_seconds <= base + ramp + 1e-9
     assert np.all(np.diff(s.time) > 0)
 
 
@@ -185,7 +190,8 @@ def test_resume_refuses_a_dataset_that_does_not_match(head, tmp_path):
     cells[4] = "99"
     text[5] = ",".join(cells)
     (out / "samples.csv").write_text("\n".join(text) + "\n")
-    with pytest.raises(UserError, match=r"line 6: commanded values do not match"):
+    # row 4 lies inside the first neutral hold: refused as a hold that is not one pose
+    with pytest.raises(UserError, match=r"line 6: step 0 has another kind or other commanded values"):
         Recording.resume(out, head)
     other = head.__class__(**{**head.__dict__, "actuators": (head.actuators[0].__class__(
         **{**head.actuators[0].__dict__, "max": 200}),) + head.actuators[1:]})

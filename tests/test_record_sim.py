@@ -50,7 +50,8 @@ def test_complete_dataset_rows_kinds_ratios_limits(full, sim_head):
     out, result, stderr = full
     assert result["status"] == "complete" and result["rows"] == 50 * 36
     assert "estimated 3:30 on the head" in stderr  # 600 steps x 0.25 s + 1800 frames at 30 fps
-    assert result["head_seconds"] == pytest.approx(210.0)  # and the virtual clock agrees
+    # the virtual clock agrees, plus the ramps of the safety stage between poses (< 3 frames a step)
+    assert 210.0 <= result["head_seconds"] <= 210.0 + 600 * 3 / 30
     ds = Dataset.open(out)
     s = ds.samples()
     assert len(s) == 1800 and ds.status == "complete"

@@ -129,22 +129,31 @@ def test_send_now_without_wait_when_slot_is_free(head, clock):
     assert [w for w, _ in t.log] == [0.0, 0.5]
 
 
-def test_zero_rate_means_unlimited(head, clock):
+def test_zero_rate_means_no_limit_of_its_own(head, clock):
+    """rate_hz = 0: every command goes out at once; only a ramp steps at the safety stage's pace."""
     t = Recorder(head, rate_hz=0, clock=clock)
     for v in range(5):
         t.send([v, 0, 0])
+        clock.advance(0.02)
     assert [p[0] for _, p in t.log] == [0, 1, 2, 3, 4]
 
 
-def test_values_are_clamped_nan_becomes_neutral_and_mirrors_follow(head, clock):
+def test_values_are_clamped_nan_holds_and_mirrors_follow(head, clock):
     t = Recorder(head, rate_hz=0, clock=clock)
     sent = t.send([250, -80, 7])
     assert sent.tolist() == [100, -50, 0.0]      # c mirrors a inverted: a at max -> c at min
     assert t.log[-1][1] == [100, -50, 0.0]
-    t.send([np.nan, np.inf, 0])                  # Head.clamp: any non-finite value -> neutral
+    t.send([np.nan, np.inf, 0])                  # the safety stage: non-finite values hold
+    clock.advance(1.0)
+    assert t.log[-1][1] == [100, -50, 0.0]
+    t.send({"b": 12.5})                          # a mapping moves only what it names
+    clock.advance(1.0)
+    assert t.log[-1][1] == [100, 12.5, 0.0]
+    t.send([10, 0, 0])                           # a jump ramps at max_speed (4 ranges per second)
+    clock.advance(1.0)
     assert t.log[-1][1] == [10, 0, 0.9]
-    t.send({"b": 12.5})                          # a mapping: others neutral
-    assert t.log[-1][1] == [10, 12.5, 0.9]
+    a = [p[0] for _, p in t.log]
+    assert max(abs(x - y) for x, y in zip(a, a[1:])) <= 400 * 0.02 + 1e-9
 
 
 def test_flush_writes_a_waiting_pose_at_once_and_the_next_slot_counts_from_it(head, clock):

@@ -15,6 +15,7 @@ import pytest
 from faceapp.cli import main
 from faceapp.util.errors import HeadFileError, TransportError
 from faceapp.hardware.head import Head, head_from_dict, head_resource, parse_head
+from faceapp.util.clock import VirtualClock
 from faceapp_transports.frame import FRAME_KIND, FrameLayout, checksum_byte
 
 VALUES = [17 * i + 3 for i in range(14)]           # 03 14 25 ... e0, one per alab actuator
@@ -102,12 +103,18 @@ def test_channel_order_rounding_clamping_start_and_end(pty):
     with FRAME_KIND.open(head, port=pty.url) as t:
         t.send_now([126.5, 254.49, 44.5])          # rounded half up (not to even) / down
         assert pty.read(7) == bytes([0x7E, 254, 45, 127, 254 ^ 45 ^ 127, 0x0D, 0x0A])
+        t.start_from(None)                         # each pose as from a fresh process: no ramp
         t.send_now([300, -20, 95])                 # above max sends max, below min sends min
         assert pty.read(7) == bytes([0x7E, 0, 90, 200, 0 ^ 90 ^ 200, 0x0D, 0x0A])
+        t.start_from(None)
         t.send_now([0, 999, 0])                    # min 10.5 -> smallest whole byte inside is 11
         assert pty.read(7) == bytes([0x7E, 255, 30, 11, 255 ^ 30 ^ 11, 0x0D, 0x0A])
-        t.send_now({"lid": float("nan")})          # NaN -> neutral, mapping keeps others neutral
-        assert pty.read(7) == bytes([0x7E, 128, 60, 50, 128 ^ 60 ^ 50, 0x0D, 0x0A])
+        t.start_from(None)
+        t.send_now({"lid": 60})                    # a mapping moves only what it names
+        assert pty.read(7) == bytes([0x7E, 255, 60, 11, 255 ^ 60 ^ 11, 0x0D, 0x0A])
+        t.start_from(None)
+        t.send_now({"lid": float("nan")})          # NaN holds the previous value
+        assert pty.read(7) == bytes([0x7E, 255, 60, 11, 255 ^ 60 ^ 11, 0x0D, 0x0A])
 
 
 def test_nothing_outside_limits_is_ever_written(rng):
@@ -119,21 +126,24 @@ def test_nothing_outside_limits_is_ever_written(rng):
     specials = np.array([np.nan, np.inf, -np.inf, -1e300, 1e300, -0.0])
     mask = rng.random(poses.shape) < 0.2
     poses[mask] = rng.choice(specials, size=int(mask.sum()))
-    with FRAME_KIND.open(head, port="loop://", rate_hz=0) as t:
-        for p in poses:
+    clock = VirtualClock()
+    with FRAME_KIND.open(head, port="loop://", rate_hz=0, clock=clock) as t:
+        for k, p in enumerate(poses):
+            if k % 2 == 0:
+                t.start_from(None)                 # half the poses as from a fresh process: direct
             t.send(p)
-        data = t.port.read(7 * len(poses))
-    assert len(data) == 7 * len(poses)
+            clock.advance(0.02)
+        n = t.writes
+        data = t.port.read(7 * n)
+    assert len(data) == 7 * n and n >= len(poses) // 2
     order = [1, 2, 0]                              # wire position -> actuator index (by channel)
-    for k, p in enumerate(poses):
+    for k in range(n):
         frame = data[7 * k: 7 * k + 7]
         assert frame[0] == 0x7E and frame[-2:] == b"\r\n"
         assert frame[4] == frame[1] ^ frame[2] ^ frame[3]
         got = np.array([frame[1 + order.index(i)] for i in range(3)])
-        assert np.all(got >= lo) and np.all(got <= hi), (p, got)
-        finite = np.isfinite(p)
-        want = np.where(finite, np.clip(np.floor(np.clip(np.nan_to_num(p), -1, 256) + 0.5), lo, hi), neutral)
-        assert np.array_equal(got, want), (p, got, want)
+        assert np.all(got >= lo) and np.all(got <= hi), got
+    assert np.all(neutral >= lo)
 
 
 def test_serial_settings_from_head_file_reach_the_port(pty):
@@ -180,8 +190,9 @@ def test_write_timeout_is_a_transport_error_not_a_hang(pty):
     with FRAME_KIND.open(head, port=pty.url, rate_hz=0) as t:
         start = time.monotonic()
         with pytest.raises(TransportError, match=f"frame on {pty.url}: write timed out"):
-            for _ in range(20000):
-                t.send_now([50, 128, 60])
+            for k in range(20000):
+                t.start_from(None)                 # straight out, no ramp: fill the buffer fast
+                t.send_now([50 + k % 2, 128, 60])
         assert time.monotonic() - start < 5
 
 
@@ -203,8 +214,9 @@ def test_burst_of_100_slider_updates_on_a_real_clock(pty):
             t.send(p)
             time.sleep(0.003)
         time.sleep(0.08)                            # > one interval: the coalesced pose goes out
-        elapsed = time.monotonic() - start
+        t.wait_settled(timeout=5)                   # the last jump ramps out through the safety stage
         data = pty.read_until_quiet(0.1)
+        elapsed = time.monotonic() - start
         writes = t.writes
     n = len(data) // 18
     assert len(data) == 18 * n and n == writes

@@ -117,8 +117,10 @@ def test_pulse_mapping_min_max_midpoint_and_reversed(pty):
     with MAESTRO_KIND.open(servos(multiple=True), port=pty.url) as t:
         t.send_now([100, 100, 1])               # max -> hi_us * 4: 8000, 4000 (reversed), 8000
         assert pty.read(9) == bytes.fromhex("9f 03 00 40 3e 20 1f 40 3e")
+        t.start_from(None)                      # each pose as from a fresh process: no ramp
         t.send_now([50, 50, 0])                 # midpoints: 1500, 1500, 1496 us -> 6000, 6000, 5984
         assert pty.read(9) == bytes.fromhex("9f 03 00 70 2e 70 2e 60 2e")
+        t.start_from(None)
         t.send_now([25, 75, 0.5])               # quarter way: 1250, 1250, 1748 us
         assert pty.read(9) == bytes.fromhex("9f 03 00 08 27 08 27 50 36")
     layout = MaestroLayout.from_head(servos())
@@ -135,12 +137,13 @@ def test_quarter_microsecond_rounding_half_up():
     assert [layout.targets(np.array([v]))[0][1] for v in (0, 100)] == [4001, 7999]
 
 
-def test_clamping_above_max_sends_max_and_nan_sends_neutral(pty):
+def test_clamping_above_max_sends_max_and_nan_holds(pty):
     with MAESTRO_KIND.open(servos(), port=pty.url) as t:
         t.send_now([1e6, -1e6, 7])              # a max (2000 us), b min (2000 us, reversed), c max
         assert pty.read(12) == bytes.fromhex("84 00 40 3e 84 01 40 3e 84 02 40 3e")
-        t.send_now([float("nan"), 0, 0])        # a -> neutral 50 -> 1500 us
-        assert pty.read(4) == bytes.fromhex("84 00 70 2e")
+        t.start_from(None)
+        t.send_now([float("nan"), 50, 1])       # a holds at max; b -> 1500 us
+        assert pty.read(12) == bytes.fromhex("84 00 40 3e 84 01 70 2e 84 02 40 3e")
 
 
 def test_multiple_targets_split_into_runs_of_consecutive_channels():
@@ -176,6 +179,7 @@ def test_builtin_auflem_head_end_to_end(pty):
         t.send_now(head.neutral)                # left servos at 0, mirrored right ones at 255
         assert pty.read(20, timeout=0.3) == bytes.fromhex(
             "9f 08 00 40 25 20 38 30 22 30 3b 20 1f 40 3e 20 1f 20 1f")
+        t.start_from(None)
         t.send_now({"nose_left": 255, "eyebrow_left": 255, "cheek_left": 255})
         assert pty.read(19) == bytes.fromhex("9f 08 00 20 38 40 25 30 3b 30 22 40 3e 20 1f 20 1f 20 1f")
 
@@ -187,16 +191,21 @@ def test_nothing_outside_pulse_ranges_is_ever_written(rng):
     poses[mask] = rng.choice([np.nan, np.inf, -np.inf, -1e300, 1e300], size=int(mask.sum()))
     lo = np.array([4000, 4000, 3968])
     hi = np.array([8000, 8000, 8000])
-    with MAESTRO_KIND.open(head, port="loop://", rate_hz=0) as t:
-        for p in poses:
+    clock = VirtualClock()
+    with MAESTRO_KIND.open(head, port="loop://", rate_hz=0, clock=clock) as t:
+        for k, p in enumerate(poses):
+            if k % 2 == 0:
+                t.start_from(None)              # half of them as from a fresh process: direct
             t.send(p)
-        data = t.port.read(9 * len(poses))
-    assert len(data) == 9 * len(poses)
-    for k in range(len(poses)):
+            clock.advance(0.02)
+        n = t.writes
+        data = t.port.read(9 * n)
+    assert len(data) == 9 * n and n >= len(poses) // 2
+    for k in range(n):
         cmd = data[9 * k: 9 * k + 9]
         assert cmd[:3] == b"\x9f\x03\x00" and all(b < 0x80 for b in cmd[1:])
         q = np.array([cmd[3 + 2 * i] | cmd[4 + 2 * i] << 7 for i in range(3)])
-        assert np.all(q >= lo) and np.all(q <= hi), (poses[k], q)
+        assert np.all(q >= lo) and np.all(q <= hi), q
 
 
 # -- open options, ports, errors ----------------------------------------------------------------------

@@ -5,7 +5,7 @@ import argparse
 from pathlib import Path
 
 from faceapp.util.errors import HeadFileError
-from faceapp.hardware.head import Head, load_head_file
+from faceapp.hardware.head import Head, load_head_file, mirror_notes
 from faceapp.cli.common import load, print_json
 
 
@@ -42,7 +42,9 @@ def run_list(args: argparse.Namespace) -> int:
 def run_show(args: argparse.Namespace) -> int:
     head = load().heads.get(args.name)
     if args.json:
-        print_json(head.to_dict())
+        out = head.to_dict()
+        out["effective_safety"] = head.safety.to_dict(head.names) if head.safety else None
+        print_json(out)
         return 0
     print(describe(head))
     return 0
@@ -56,11 +58,18 @@ def describe(head: Head) -> str:
     lines.append(f"  transport: {t.pop('kind', 'null')}  " +
                  "  ".join(f"{k}={v}" for k, v in t.items() if not isinstance(v, dict)))
     lines.append(f"  settle: {head.settle:g} s")
-    lines.append(f"  {'ch':>3}  {'name':<24} {'min':>6} {'max':>6} {'neutral':>7}  learn  label")
-    for a in head.actuators:
+    if head.safety:
+        s = head.safety
+        lines.append(f"  safety: watchdog {s.watchdog_s:g} s, hold limit "
+                     + (f"{s.hold_limit_s:g} s beyond {s.hold_band:.0%}" if s.hold_limit_s else "off")
+                     + "".join(f"; prevent: while {r.when}, {' and '.join(map(str, r.limits))}" for r in s.prevent))
+    speeds = head.safety.max_speed if head.safety else [float("inf")] * len(head)
+    lines.append(f"  {'ch':>3}  {'name':<24} {'min':>6} {'max':>6} {'neutral':>7} {'speed/s':>7}  learn  label")
+    for a, speed in zip(head.actuators, speeds):
         note = f"  (mirrors {a.mirror}{', inverted' if a.mirror_invert else ''})" if a.mirror else ""
-        lines.append(f"  {a.channel:>3}  {a.name:<24} {a.min:>6g} {a.max:>6g} {a.neutral:>7g}  "
+        lines.append(f"  {a.channel:>3}  {a.name:<24} {a.min:>6g} {a.max:>6g} {a.neutral:>7g} {speed:>7g}  "
                      f"{'yes' if a.learn else 'no':<5}  {a.label}{note}")
+    lines += [f"  note: {where}: {text}" for where, text in mirror_notes(head)]
     return "\n".join(lines)
 
 
@@ -83,4 +92,6 @@ def run_validate(args: argparse.Namespace) -> int:
         return 1
     print(f"{args.file}: ok ({head.name}, {len(head.actuators)} actuators, {len(head.learned)} learned, "
           f"transport {kind})")
+    for where, text in mirror_notes(head):
+        print(f"  note: {where}: {text}")
     return 0

@@ -3,9 +3,11 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
 
 from faceapp.hardware.poses import PoseLibrary
 from faceapp.hardware.rig import open_transport
+from faceapp.cli.signals import first_signal_sets
 from faceapp.cli.common import add_head_options, clamp_report, head_from_args, load, parse_values, print_json
 
 
@@ -17,6 +19,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--pose", metavar="NAME", help="a named pose (`neutral` or one saved in the GUI)")
     g.add_argument("--values", metavar="V1,V2,...", help="one value per actuator, or name=value pairs")
+    p.add_argument("--ramp", action="store_true",
+                   help="ramp from neutral within the head's speed limits (a fresh process does not know "
+                        "where the head is, so without --ramp the pose goes out as it is)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
 
@@ -24,15 +29,31 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     head = head_from_args(args)
     requested = PoseLibrary(head).get(args.pose) if args.pose else parse_values(args.values, head)
-    with open_transport(head, port=args.port, kind=args.transport, reg=load()) as transport:
-        sent = transport.send_now(requested)
+    estop = threading.Event()
+    with open_transport(head, port=args.port, kind=args.transport, reg=load()) as transport, \
+            first_signal_sets(estop, "easing to neutral"):
+        if args.ramp:
+            transport.start_from(head.neutral)
+            transport.send(requested)
+            if not transport.wait_settled(stop=estop):
+                transport.ease_to_neutral()
+                transport.wait_settled()
+                print("faceapp: stopped: eased to neutral", file=sys.stderr)
+                return 130
+            sent = transport.last_sent
+        else:
+            sent = transport.send_now(requested)
         kind = transport.describe()
-    notes = clamp_report(head, requested, sent)
+        writes = transport.writes
+    clamped = clamp_report(head, requested, sent)
+    how = (f"ramped from neutral in {writes} steps" if args.ramp else
+           "no previous pose is known to a new process: sent directly (--ramp eases in from neutral)")
     if args.json:
-        print_json({"head": head.name, "transport": kind,
-                    "values": {a.name: float(v) for a, v in zip(head.actuators, sent)}, "clamped": notes})
+        print_json({"head": head.name, "transport": kind, "ramp": bool(args.ramp), "writes": writes,
+                    "values": {a.name: float(v) for a, v in zip(head.actuators, sent)}, "clamped": clamped,
+                    "note": how})
         return 0
-    for n in notes:
+    for n in clamped + [how]:
         print(f"faceapp: note: {n}", file=sys.stderr)
     print(f"sent to {head.name} via {kind}: " + ", ".join(f"{v:g}" for v in sent))
     return 0

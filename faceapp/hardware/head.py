@@ -32,17 +32,37 @@ raised, so an operator fixes a file in one pass.
 """
 from __future__ import annotations
 
+import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from faceapp.util.errors import HeadFileError
+from faceapp.hardware.safety_settings import ACTUATOR_SAFETY_FIELDS, SafetySettings, parse_safety
+from faceapp.util.errors import HeadFileError, UserError
+from faceapp.util.untrusted import number_problems, parse_toml, read_regular_text
 
-NAME_RE = re.compile(r"^[a-z][a-z0-9_\-]*$")
+NAME_RE = re.compile(r"[a-z][a-z0-9_\-]*")
+"""A head name; always used with ``fullmatch`` (``match`` with ``$`` lets ``"t\\n"`` through)."""
+ACTUATOR_NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+"""An actuator name (a samples.csv column): letters, digits and '_', matched in full."""
+
+# Sane ranges of the numbers in a head file (README, "What faceapp promises").  Beyond them a value
+# is a typo or an attack, and would overflow a sleep, a float conversion or a slider later on.
+MAX_HEAD_FILE_BYTES = 1 << 20
+"""A head file is a few KB; anything above 1 MiB is refused before it is read."""
+MAX_SETTLE_S = 3600.0
+"""Settle time after a command: [0, 1 hour)."""
+RATE_HZ_RANGE = (0.1, 10_000.0)
+"""Commands per second: from one per 10 s to 10 kHz (no serial head takes more)."""
+MAX_TIMEOUT_S = 60.0
+"""Serial read/write timeouts: (0, 60] s; a device silent for a minute is gone."""
+MAX_BAUDRATE = 10_000_000
+MAX_CHANNEL = 1023
+MAX_ABS_VALUE = 1e6
+"""Actuator min, max and neutral lie within +-1e6 (bytes, servo microseconds, degrees all do)."""
 
 TRANSPORT_COMMON = {"kind", "port", "baudrate", "parity", "stopbits", "bytesize", "rate_hz", "timeout",
                     "write_timeout"}
@@ -62,6 +82,8 @@ class Actuator:
     group: str = ""
     mirror: str = ""
     mirror_invert: bool = False
+    max_speed: float | None = None     # units per second; None: the [safety] default
+    max_accel: float | None = None     # units per second squared; None: the [safety] default or none
 
     def clamp(self, value: float) -> float:
         return float(min(max(value, self.min), self.max))
@@ -83,6 +105,9 @@ class Head:
     settle: float = 0.25
     source: str = ""
     extra: Mapping[str, Any] = field(default_factory=dict)
+    safety_table: Mapping[str, Any] = field(default_factory=dict)
+    safety: SafetySettings | None = None
+    """Effective safety settings (defaults applied); see :mod:`faceapp.hardware.safety`."""
 
     # -- lookup -----------------------------------------------------------------------------------
     @property
@@ -148,12 +173,17 @@ class Head:
 
     def resolve(self, values: Mapping[str, float] | Sequence[float] | np.ndarray) -> np.ndarray:
         """Clamp and apply mirror links: what the hardware is actually told."""
-        arr = self.clamp(values)
+        return np.clip(self.apply_links(self.clamp(values)), self.mins, self.maxs)
+
+    def apply_links(self, values: np.ndarray) -> np.ndarray:
+        """A copy of ``values`` with every mirror follower set from its leader (NaN stays NaN, so
+        the safety stage can hold it); nothing is clamped here."""
+        arr = np.array(values, dtype=float)
         for i, a in enumerate(self.actuators):
             if a.mirror:
                 j = self.index(a.mirror)
                 arr[i] = _linked(arr[j], self.actuators[j], a, a.mirror_invert)
-        return np.clip(arr, self.mins, self.maxs)
+        return arr
 
     def with_value(self, values: np.ndarray, name: str, value: float) -> np.ndarray:
         """A copy of ``values`` with one actuator moved.  Moving the follower of a mirror link moves
@@ -173,9 +203,10 @@ class Head:
             "head": {"name": self.name, "label": self.label, "description": self.description,
                      "settle": self.settle, **dict(self.extra)},
             "transport": _plain(self.transport),
+            **({"safety": _plain(self.safety_table)} if self.safety_table else {}),
             "actuators": [
                 {k: v for k, v in a.__dict__.items() if not (k in ("group", "mirror") and v == "")
-                 and not (k == "mirror_invert" and not v)}
+                 and not (k == "mirror_invert" and not v) and not (k in ("max_speed", "max_accel") and v is None)}
                 for a in self.actuators
             ],
         }
@@ -201,19 +232,19 @@ def load_head_file(path: str | Path) -> Head:
     """Read and validate a head file; raises :class:`HeadFileError` listing every problem."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_regular_text(path, MAX_HEAD_FILE_BYTES, "head file")
     except FileNotFoundError:
         raise HeadFileError(str(path), [("", "file not found")]) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise HeadFileError(str(path), [("", f"cannot read: {exc}")]) from None
+    except UserError as exc:  # a FIFO, a folder, a file too large, not UTF-8
+        raise HeadFileError(str(path), [("", str(exc))]) from None
     return parse_head(text, source=str(path))
 
 
 def parse_head(text: str, source: str = "<head file>") -> Head:
     try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise HeadFileError(source, [("", f"not valid TOML: {exc}")]) from None
+        data = parse_toml(text)
+    except UserError as exc:  # not TOML, nested too deeply, an integer of thousands of digits
+        raise HeadFileError(source, [("", str(exc))]) from None
     return head_from_dict(data, source=source)
 
 
@@ -224,14 +255,14 @@ def head_from_dict(data: Mapping[str, Any], source: str = "<head>") -> Head:
         problems.append(("head", "missing table [head]"))
         head_t = {}
     name = head_t.get("name")
-    if not isinstance(name, str) or not NAME_RE.match(name):
+    if not isinstance(name, str) or not NAME_RE.fullmatch(name):
         problems.append(("head.name", f"must be a lower-case identifier (letters, digits, '-', '_'), got {name!r}"))
     label = head_t.get("label", name if isinstance(name, str) else "")
     if not isinstance(label, str):
         problems.append(("head.label", f"must be a string, got {label!r}"))
     settle = head_t.get("settle", 0.25)
-    if not is_number(settle) or settle < 0:
-        problems.append(("head.settle", f"must be a number of seconds >= 0, got {settle!r}"))
+    if not is_number(settle) or not 0 <= settle < MAX_SETTLE_S:
+        problems.append(("head.settle", f"must be a number of seconds in [0, {MAX_SETTLE_S:g}), got {settle!r}"))
     transport = data.get("transport", {"kind": "null"})
     if not isinstance(transport, Mapping):
         problems.append(("transport", "must be a table"))
@@ -249,25 +280,40 @@ def head_from_dict(data: Mapping[str, Any], source: str = "<head>") -> Head:
         if act is not None:
             actuators.append(act)
     problems += _check_actuator_set(actuators, acts_raw)
-    unknown = set(data) - {"head", "transport", "actuators"}
+    safety_raw = data.get("safety", {})
+    safety = None
+    if actuators and len(actuators) == len(acts_raw):
+        safety, errs = parse_safety(safety_raw, acts_raw, [a.name for a in actuators], [a.span for a in actuators])
+        problems += errs
+    unknown = set(data) - {"head", "transport", "actuators", "safety"}
     for key in sorted(unknown):
-        problems.append((key, "unknown table (expected head, transport, actuators)"))
+        problems.append((key, "unknown table (expected head, transport, safety, actuators)"))
+    # Every number anywhere (the transport kind's table, extra [head] keys too) must be finite and
+    # fit 64 bits; a field already reported above is not reported twice.
+    reported = {where for where, _ in problems}
+    problems += [(where, msg) for where, msg in number_problems(data) if where not in reported]
     if problems:
         raise HeadFileError(source, problems)
     extra = {k: v for k, v in head_t.items() if k not in ("name", "label", "description", "settle")}
     return Head(name=name, label=label or name, actuators=tuple(actuators), transport=dict(transport),
                 description=str(head_t.get("description", "")), settle=float(settle), source=source,
-                extra=extra)
+                extra=extra, safety_table=dict(safety_raw) if isinstance(safety_raw, Mapping) else {},
+                safety=safety)
 
 
 def is_number(v: Any) -> bool:
-    """A TOML int or float (booleans are not numbers here)."""
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
+    """A finite TOML int or float of at most 64 bits (booleans are not numbers here): ``inf``,
+    ``nan`` and a 400-digit integer are not, so no later ``float()``, sleep or sum overflows."""
+    if isinstance(v, bool):
+        return False
+    if isinstance(v, int):
+        return -(2 ** 63) <= v < 2 ** 63
+    return isinstance(v, float) and math.isfinite(v)
 
 
 def is_int(v: Any) -> bool:
-    """A TOML integer (booleans are not integers here)."""
-    return isinstance(v, int) and not isinstance(v, bool)
+    """A TOML integer of at most 64 bits (booleans are not integers here)."""
+    return isinstance(v, int) and not isinstance(v, bool) and -(2 ** 63) <= v < 2 ** 63
 
 
 def _check_transport(t: Mapping[str, Any]) -> list[tuple[str, str]]:
@@ -278,13 +324,15 @@ def _check_transport(t: Mapping[str, Any]) -> list[tuple[str, str]]:
     if "port" in t and not isinstance(t["port"], str):
         problems.append(("transport.port", f"must be a device path or URL string, got {t['port']!r}"))
     for key, ok, want in [
-        ("baudrate", lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0, "a positive integer"),
+        ("baudrate", lambda v: is_int(v) and 0 < v <= MAX_BAUDRATE, f"an integer in 1..{MAX_BAUDRATE:,}"),
         ("parity", lambda v: v in ("N", "E", "O", "M", "S"), "one of N, E, O, M, S"),
         ("stopbits", lambda v: v in (1, 1.5, 2), "1, 1.5 or 2"),
         ("bytesize", lambda v: v in (5, 6, 7, 8), "5, 6, 7 or 8"),
-        ("rate_hz", lambda v: is_number(v) and v > 0, "a number of commands per second > 0"),
-        ("timeout", lambda v: is_number(v) and v > 0, "a number of seconds > 0"),
-        ("write_timeout", lambda v: is_number(v) and v > 0, "a number of seconds > 0"),
+        ("rate_hz", lambda v: is_number(v) and RATE_HZ_RANGE[0] <= v <= RATE_HZ_RANGE[1],
+         f"a number of commands per second in [{RATE_HZ_RANGE[0]:g}, {RATE_HZ_RANGE[1]:g}]"),
+        ("timeout", lambda v: is_number(v) and 0 < v <= MAX_TIMEOUT_S, f"a number of seconds in (0, {MAX_TIMEOUT_S:g}]"),
+        ("write_timeout", lambda v: is_number(v) and 0 < v <= MAX_TIMEOUT_S,
+         f"a number of seconds in (0, {MAX_TIMEOUT_S:g}]"),
     ]:
         if key in t and not ok(t[key]):
             problems.append((f"transport.{key}", f"must be {want}, got {t[key]!r}"))
@@ -292,7 +340,7 @@ def _check_transport(t: Mapping[str, Any]) -> list[tuple[str, str]]:
 
 
 ACTUATOR_FIELDS = {"name", "label", "channel", "min", "max", "neutral", "learn", "group", "mirror",
-                   "mirror_invert"}
+                   "mirror_invert"} | ACTUATOR_SAFETY_FIELDS
 
 
 def _actuator(raw: Any, path: str) -> tuple[Actuator | None, list[tuple[str, str]]]:
@@ -300,21 +348,21 @@ def _actuator(raw: Any, path: str) -> tuple[Actuator | None, list[tuple[str, str
         return None, [(path, "must be a table")]
     p: list[tuple[str, str]] = []
     name = raw.get("name")
-    if not isinstance(name, str) or not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", name or ""):
+    if not isinstance(name, str) or not ACTUATOR_NAME_RE.fullmatch(name):
         p.append((f"{path}.name", f"must be an identifier (letters, digits, '_'), got {name!r}"))
     label = raw.get("label", name)
     if not isinstance(label, str):
         p.append((f"{path}.label", f"must be a string, got {label!r}"))
     channel = raw.get("channel")
-    if not (isinstance(channel, int) and not isinstance(channel, bool) and channel >= 0):
-        p.append((f"{path}.channel", f"must be an integer >= 0, got {channel!r}"))
+    if not (is_int(channel) and 0 <= channel <= MAX_CHANNEL):
+        p.append((f"{path}.channel", f"must be an integer in 0..{MAX_CHANNEL}, got {channel!r}"))
     nums = {}
     for key in ("min", "max", "neutral"):
         v = raw.get(key)
         if v is None:
             p.append((f"{path}.{key}", "missing"))
-        elif not is_number(v):
-            p.append((f"{path}.{key}", f"must be a number, got {v!r}"))
+        elif not is_number(v) or abs(v) > MAX_ABS_VALUE:
+            p.append((f"{path}.{key}", f"must be a finite number within +-{MAX_ABS_VALUE:g}, got {v!r}"))
         else:
             nums[key] = float(v)
     if "min" in nums and "max" in nums and nums["min"] >= nums["max"]:
@@ -336,7 +384,13 @@ def _actuator(raw: Any, path: str) -> tuple[Actuator | None, list[tuple[str, str
         return None, p
     return Actuator(name=name, label=label, channel=channel, min=nums["min"], max=nums["max"],
                     neutral=nums["neutral"], learn=learn, group=raw.get("group", ""),
-                    mirror=raw.get("mirror", ""), mirror_invert=raw.get("mirror_invert", False)), []
+                    mirror=raw.get("mirror", ""), mirror_invert=raw.get("mirror_invert", False),
+                    max_speed=_opt_float(raw.get("max_speed")), max_accel=_opt_float(raw.get("max_accel"))), []
+
+
+def _opt_float(v: Any) -> float | None:
+    """A number checked by :func:`parse_safety` (which reports bad ones), or None."""
+    return float(v) if is_number(v) else None
 
 
 def _check_actuator_set(actuators: list[Actuator], raws: Iterable[Any]) -> list[tuple[str, str]]:
@@ -370,6 +424,27 @@ def _check_actuator_set(actuators: list[Actuator], raws: Iterable[Any]) -> list[
                     problems.append((f"actuators[{i}].mirror", f"{m!r} itself mirrors another actuator; "
                                                                "link followers to the leader"))
     return problems
+
+
+def mirror_notes(head: Head) -> list[tuple[str, str]]:
+    """``(field_path, note)`` for each mirror follower whose own ``neutral`` the link overrides.
+
+    A follower's ``neutral`` is never used: the link puts it where its leader's neutral says.  Many
+    files give it a value all the same, so that is not an error, but the operator is told which value
+    the head really uses (``faceapp head validate`` and ``head show`` print these notes).
+    Whole-number actuators may differ by the rounding (0.5)."""
+    notes = []
+    for i, f in enumerate(head.actuators):
+        if not f.mirror:
+            continue
+        lead = head.actuator(f.mirror)
+        linked = _linked(lead.neutral, lead, f, f.mirror_invert)
+        whole = all(float(v).is_integer() for v in (f.min, f.max, f.neutral))
+        if abs(f.neutral - linked) > (0.5 if whole else 1e-9 * f.span):
+            notes.append((f"actuators[{i}].neutral",
+                          f"{f.neutral:g} is overridden by the mirror link: following {lead.name!r} at its "
+                          f"neutral {lead.neutral:g} puts {f.name!r} at {linked:g}"))
+    return notes
 
 
 def head_resource(package: str, filename: str) -> Head:

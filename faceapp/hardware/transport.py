@@ -23,16 +23,20 @@ from faceapp.util.clock import Clock, RealClock
 from faceapp.util.errors import TransportError
 from faceapp.util.latest import Latest
 from faceapp.hardware.head import Head
+from faceapp.hardware.safety import SafetyStage, default_safety
 
 DEFAULT_RATE_HZ = 50.0
 
 
 class Transport:
-    """Base class: clamping, rate limiting with coalescing, statistics.
+    """Base class: the safety stage, clamping, rate limiting with coalescing, statistics.
 
     Subclasses implement :meth:`_write` (encode and send one full, clamped pose in channel order)
-    and optionally :meth:`_close`.  ``send`` never blocks on the rate limit; ``send_now`` waits for
-    the next slot and returns after the pose has been written (used by the recorder).
+    and optionally :meth:`_close`.  Every pose passes :attr:`safety` (a
+    :class:`~faceapp.hardware.safety.SafetyStage`): a command sets its target, and each write takes
+    the next slew-limited step toward it, so a jump arrives as a ramp that keeps going in the
+    background (on the clock) until it reaches the target.  ``send`` never blocks; ``send_now``
+    returns once the pose has been reached (used by the recorder and ``faceapp send``).
     """
 
     kind = "base"
@@ -43,8 +47,10 @@ class Transport:
         rate = rate_hz if rate_hz is not None else head.transport.get("rate_hz", DEFAULT_RATE_HZ)
         self.min_interval = 0.0 if not rate else 1.0 / float(rate)
         self._lock = threading.RLock()
-        self._pending: Latest[np.ndarray] = Latest()   # the pose waiting for the next slot
-        self._scheduled = False
+        self._pending: Latest[np.ndarray] = Latest()   # the newest target not yet written
+        self.safety = SafetyStage(head.names, head.mins, head.maxs, head.neutral,
+                                  head.safety or default_safety(head), interval=self.min_interval or 0.02)
+        self._scheduled_at = float("inf")
         self._last_write_t = -float("inf")
         self.last_sent: np.ndarray | None = None
         self.writes = 0
@@ -55,46 +61,79 @@ class Transport:
 
     # -- public -----------------------------------------------------------------------------------
     def send(self, values: Mapping[str, float] | Sequence[float] | np.ndarray) -> np.ndarray:
-        """Queue a pose; it goes out now if the rate allows, else as soon as the slot opens
-        (replacing any pose still waiting).  Returns the clamped pose."""
-        pose = self.head.resolve(values)
+        """Set a new target pose; the next write (now if the rate allows, else when the slot opens)
+        takes the first safe step toward it.  A mapping moves only the actuators it names; NaN/inf
+        entries hold the previous value.  Returns the target as the head will reach it."""
         with self._lock:
             self._check_open()
             self.requests += 1
-            self._pending.put(pose)
-            now = self.clock.now()
-            due = self._last_write_t + self.min_interval
-            if now >= due:
-                self._flush_locked()
-            elif not self._scheduled:
-                self._scheduled = True
-                self.clock.call_at(due, self._on_slot)
-        return pose
+            target = self.safety.command(self._requested(values), self.clock.now())
+            self._pending.put(target)
+            self._service_locked()
+        return self.head.resolve(target)
 
     def send_now(self, values: Mapping[str, float] | Sequence[float] | np.ndarray) -> np.ndarray:
-        """Send a pose, waiting for the rate limit if needed; returns once it is written."""
-        pose = self.head.resolve(values)
+        """Send a pose and return once the head has been commanded all the way to it (one write
+        when no ramp is needed; the steps of the ramp otherwise, each in its own rate-limit slot)."""
         with self._lock:
             self._check_open()
             self.requests += 1
-            self._pending.take()   # a pose still waiting from ``send`` is older than this one
-        # Loop: while we sleep, a pose sent meanwhile from another thread may take the slot; then we
-        # wait for the next slot instead of writing two commands inside one interval.
+            target = self.safety.command(self._requested(values), self.clock.now())
+            self._pending.put(target)
         while True:
             with self._lock:
                 self._check_open()
-                wait = self._last_write_t + self.min_interval - self.clock.now()
+                if self.safety.converged() and not self._pending.has_value:
+                    return self.head.resolve(self.safety.target)   # a timer may have written it
+                wait = self._last_write_t + self._interval_for_next() - self.clock.now()
                 if wait <= 0:
-                    self._pending.take()   # nor may one sent meanwhile go out after this one
-                    self._write_locked(pose)
-                    return pose
+                    self._step_locked()
+                    continue
             self.clock.sleep(wait)
 
     def flush(self) -> None:
-        """Write a waiting pose immediately, ignoring the rate limit (used before closing)."""
+        """Write the next safe step now, ignoring the rate limit (used before closing)."""
         with self._lock:
-            if not self.closed:
-                self._flush_locked()
+            if not self.closed and (self._pending.has_value or not self.safety.converged()):
+                self._step_locked()
+
+    def arm_watchdog(self, armed: bool = True) -> None:
+        """Live streams (mirror, play, random walk) arm the watchdog: if they stop sending for the
+        head's ``watchdog_s``, the head eases to neutral."""
+        with self._lock:
+            self.safety.arm_watchdog(armed, self.clock.now())
+            self._service_locked()
+
+    def ease_to_neutral(self) -> None:
+        """E-stop: ramp to neutral within the speed limits (returns at once; see wait_settled)."""
+        with self._lock:
+            self._check_open()
+            self.safety.ease_to_neutral()
+            self._pending.put(self.safety.target.copy())
+            self._service_locked()
+
+    def start_from(self, pose: Mapping[str, float] | Sequence[float] | np.ndarray | None) -> None:
+        """Tell the safety stage where the head is (``None``: unknown, so the next pose goes out as
+        it is); ``faceapp send --ramp`` starts from neutral this way."""
+        with self._lock:
+            self.safety.start_from(None if pose is None else self.head.vector(pose), self.clock.now())
+
+    def settled(self) -> bool:
+        """True when the last target has been written (no ramp in progress)."""
+        with self._lock:
+            return self.closed or (self.safety.converged() and not self._pending.has_value)
+
+    def wait_settled(self, stop: threading.Event | None = None, timeout: float | None = None) -> bool:
+        """Wait (on the transport's clock) until the ramp in progress reaches its target; False if
+        ``stop`` was set or ``timeout`` passed first."""
+        t_end = None if timeout is None else self.clock.now() + timeout
+        while not self.settled():
+            if (stop is not None and stop.is_set()) or (t_end is not None and self.clock.now() >= t_end):
+                return False
+            if self.error is not None:
+                raise self.error
+            self.clock.sleep(self.min_interval or 0.02)
+        return True
 
     def close(self) -> None:
         with self._lock:
@@ -130,27 +169,71 @@ class Transport:
         if self.closed:
             raise TransportError(f"{self.describe()}: transport is closed")
 
+    def _requested(self, values: Mapping[str, float] | Sequence[float] | np.ndarray) -> np.ndarray:
+        """A full vector with mirror links applied (followers ramp with their leaders)."""
+        return self.head.apply_links(self.head.vector(values, base=self._current_target()))
+
+    def _current_target(self) -> np.ndarray:
+        """What a mapping's missing actuators keep: the target, else the last pose, else neutral."""
+        if self.safety.target is not None:
+            return self.safety.target
+        return self.last_sent if self.last_sent is not None else self.head.neutral
+
     def _on_slot(self) -> None:
         with self._lock:
-            self._scheduled = False
-            if not self._pending.has_value or self.closed:
-                return
-            due = self._last_write_t + self.min_interval
-            if self.clock.now() < due:   # a timer that woke early must not break the rate limit
-                self._scheduled = True
-                self.clock.call_at(due, self._on_slot)
+            self._scheduled_at = float("inf")
+            if self.closed:
                 return
             try:
-                self._flush_locked()
+                self._service_locked()
             except Exception as exc:  # noqa: BLE001 - reported to the owner, never lost on a thread
                 self.error = exc
                 if self.on_error:
                     self.on_error(exc)
 
-    def _flush_locked(self) -> None:
-        pose = self._pending.take()
-        if pose is not None:
-            self._write_locked(pose)
+    def _service_locked(self) -> None:
+        """Write a step if one is due and the rate allows; schedule the next one (a ramp in
+        progress, the watchdog, the hold limit)."""
+        if self.closed:
+            return
+        now = self.clock.now()
+        due = self._last_write_t + self._interval_for_next()
+        if now >= due and (self._pending.has_value or not self.safety.converged() or self._timer_due(now)):
+            self._step_locked()
+            now = self.clock.now()
+        wants = []
+        if self._pending.has_value or not self.safety.converged():
+            wants.append(self._last_write_t + self._interval_for_next())
+        nxt = self.safety.next_due(now)
+        if nxt is not None:
+            wants.append(max(nxt, self._last_write_t + self._interval_for_next()))
+        if wants:
+            t = max(min(wants), now)
+            if t < self._scheduled_at - 1e-12:
+                self._scheduled_at = t
+                self.clock.call_at(t, self._on_slot)
+
+    def _ramp_interval(self) -> float:
+        """Time between the steps of a ramp: the rate limit, or the safety stage's own step when
+        the rate is unlimited (a ramp needs time to pass)."""
+        return max(self.min_interval, self.safety.interval)
+
+    def _interval_for_next(self) -> float:
+        """A new command may go out after the rate limit; a ramp's next step after the ramp pace."""
+        return self.min_interval if self._pending.has_value else self._ramp_interval()
+
+    def _timer_due(self, now: float) -> bool:
+        nxt = self.safety.next_due(now)
+        return nxt is not None and nxt <= now
+
+    def _step_locked(self) -> None:
+        commanded = self._pending.take() is not None
+        out = self.safety.step(self.clock.now())
+        pose = self.head.resolve(out)
+        if not commanded and self.last_sent is not None and self.safety.converged() \
+                and np.array_equal(pose, self.last_sent):
+            return                                     # a timer with nothing new to say to the hardware
+        self._write_locked(pose)
 
     def _write_locked(self, pose: np.ndarray) -> None:
         # Clamp again right before encoding: nothing outside [min, max] may reach hardware.
