@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 from PySide6.QtCore import QObject, Qt, QTimer, Signal
-from PySide6.QtGui import QColor, QPainter, QPen
+from PySide6.QtGui import QColor, QPainter, QPen, QValidator
 from PySide6.QtWidgets import (QDoubleSpinBox, QFrame, QGridLayout, QGroupBox, QHBoxLayout, QLabel,
                                QPushButton, QScrollArea, QSlider, QStyle, QStyleOptionSlider,
                                QVBoxLayout, QWidget)
@@ -23,12 +23,24 @@ def _is_integer_range(a: Actuator) -> bool:
     return all(float(v).is_integer() for v in (a.min, a.max, a.neutral)) and a.span <= 100_000
 
 
-class NeutralSlider(QSlider):
+class FocusWheel:
+    """Mixin: the mouse wheel moves the widget only once it has focus (was clicked or tabbed to),
+    so scrolling the panel over a slider never moves the robot."""
+
+    def wheelEvent(self, event) -> None:  # noqa: N802 - Qt name
+        if self.hasFocus():
+            super().wheelEvent(event)
+        else:
+            event.ignore()                 # the scroll area scrolls instead
+
+
+class NeutralSlider(FocusWheel, QSlider):
     """A horizontal slider with an orange mark at the actuator's neutral value."""
 
     def __init__(self, neutral_step: int, parent: QWidget | None = None):
         super().__init__(Qt.Orientation.Horizontal, parent)
         self.neutral_step = neutral_step
+        self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
 
     def paintEvent(self, event) -> None:  # noqa: N802 - Qt name
         super().paintEvent(event)
@@ -49,10 +61,43 @@ class NeutralSlider(QSlider):
         p.end()
 
 
+class LimitSpinBox(FocusWheel, QDoubleSpinBox):
+    """A spin box that lets the operator type a number beyond its range and then says so
+    (``limited(typed, limit)``) instead of silently turning 300 into 30."""
+
+    limited = Signal(float, float)
+
+    def __init__(self, parent: QWidget | None = None):
+        super().__init__(parent)
+        self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
+
+    def validate(self, text: str, pos: int):  # noqa: D102 - Qt API
+        state, text_out, pos_out = super().validate(text, pos)
+        if state == QValidator.State.Invalid:
+            try:
+                float(text.strip())
+            except ValueError:
+                return state, text_out, pos_out
+            return QValidator.State.Intermediate, text, pos   # finished with Enter: fixup says why
+        return state, text_out, pos_out
+
+    def fixup(self, text: str) -> str:  # noqa: D102 - Qt API
+        try:
+            typed = float(text.strip())
+        except ValueError:
+            return super().fixup(text)
+        limit = min(max(typed, self.minimum()), self.maximum())
+        if limit != typed:
+            self.limited.emit(typed, limit)
+        return self.textFromValue(limit)
+
+
 class ActuatorRow(QObject):
     """The widgets of one actuator; ``moved(name, value)`` when the operator changes it."""
 
     moved = Signal(str, float)
+    limited = Signal(str)
+    """A typed value was beyond the range; argument: the message for the operator."""
 
     def __init__(self, a: Actuator, head: Head):
         super().__init__()
@@ -71,7 +116,7 @@ class ActuatorRow(QObject):
         self.slider.setPageStep(max(1, (self.slider.maximum() - self.slider.minimum()) // 16))
         self.slider.setMinimumWidth(140)
         self.slider.setToolTip(f"{a.min:g} – {a.max:g}, neutral {a.neutral:g} (orange mark)")
-        self.spin = QDoubleSpinBox()
+        self.spin = LimitSpinBox()
         self.spin.setDecimals(0 if self.integer else 2)
         self.spin.setRange(a.min, a.max)
         self.spin.setSingleStep(1.0 if self.integer else a.span / 100.0)
@@ -84,6 +129,9 @@ class ActuatorRow(QObject):
         self.link_note.setToolTip(follows)
         self.slider.valueChanged.connect(lambda s: self.moved.emit(a.name, self._value(s)))
         self.spin.valueChanged.connect(lambda v: self.moved.emit(a.name, float(v)))
+        self.spin.limited.connect(lambda typed, limit: self.limited.emit(
+            f"{a.label or a.name}: {typed:g} is {'above' if typed > limit else 'below'} its limit "
+            f"{limit:g} ({a.min:g}–{a.max:g}); set to {limit:g}"))
 
     def _step(self, value: float) -> int:
         if self.integer:
@@ -195,6 +243,7 @@ class ActuatorPanel(QWidget):
                 row = ActuatorRow(a, head)
                 row.setParent(self)
                 row.moved.connect(self.session.set_value)
+                row.limited.connect(lambda text: self.session.note("warning", text))
                 self.rows[a.name] = row
                 grid.addWidget(row.label, r, 0)
                 grid.addWidget(row.link_note, r, 1)

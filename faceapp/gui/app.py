@@ -15,6 +15,7 @@ from pathlib import Path
 from faceapp.util.errors import UserError
 from faceapp.hardware.head import Head, load_head_file
 from faceapp.plugins import Registries
+from faceapp.hardware.camera import webcam_index
 from faceapp.hardware.rig import DEFAULT_HEAD, camera_kind_for, resolve_head
 from faceapp.util.settings import Settings
 
@@ -74,12 +75,36 @@ def require_qt() -> None:
                         "and, on Linux, the system's OpenGL/EGL libraries") from None
 
 
+XCB_LIBRARIES = {"xcb-cursor": "libxcb-cursor0", "xcb-icccm": "libxcb-icccm4", "xcb-keysyms": "libxcb-keysyms1",
+                 "xcb-image": "libxcb-image0", "xcb-render-util": "libxcb-render-util0",
+                 "xcb-xkb": "libxcb-xkb1", "xkbcommon-x11": "libxkbcommon-x11-0", "xcb-shape": "libxcb-shape0"}
+"""System libraries Qt's xcb platform plugin needs that no wheel brings (Debian/Ubuntu package names)."""
+
+
+def missing_xcb_libraries() -> list[str]:
+    """Debian package names of the xcb libraries missing on this machine, when Qt is about to use
+    its xcb plugin (a desktop session); empty otherwise."""
+    import ctypes.util
+
+    platform = os.environ.get("QT_QPA_PLATFORM", "")
+    if platform and not platform.startswith("xcb") or not os.environ.get("DISPLAY") or sys.platform != "linux":
+        return []
+    return [pkg for lib, pkg in XCB_LIBRARIES.items() if ctypes.util.find_library(lib) is None]
+
+
 def application():
     """The process's QApplication (created on first use)."""
     from PySide6.QtWidgets import QApplication
 
     app = QApplication.instance()
     if app is None:
+        missing = missing_xcb_libraries()
+        if missing:
+            # Qt aborts the process when its platform plugin cannot load; say how to fix it first.
+            print("faceapp: Qt's xcb platform plugin needs system libraries that are missing here: "
+                  f"{', '.join(missing)}.\n  Install them (Debian/Ubuntu: sudo apt-get install "
+                  f"{' '.join(missing)}), or run headless with QT_QPA_PLATFORM=offscreen.",
+                  file=sys.stderr, flush=True)
         app = QApplication(sys.argv[:1])
         app.setApplicationName("faceapp")
         app.setOrganizationName("faceapp")
@@ -105,6 +130,7 @@ def run(reg: Registries, head_name: str | None = None, head_file: str | None = N
                         "`faceapp gui --screenshot FILE.png` (or set QT_QPA_PLATFORM=offscreen)")
     if camera is not None:
         camera_kind_for(camera, reg)                    # no kind accepts it: UserError now
+        webcam_index(camera)                            # an index the picker cannot show: UserError now
     if extractor is not None:
         missing = reg.extractors.get(extractor).available()
         if missing:
@@ -147,18 +173,24 @@ def _screenshot(app, window, path: Path, timeout: float) -> int:
         window.close()
         app.quit()
 
-    def give_up() -> None:
+    def give_up(camera_failed: str = "") -> None:
         if outcome:
             return
         errors = window.messages.texts("error")
         outcome["ok"] = False
-        outcome["error"] = (f"no camera frame with landmarks was shown within {timeout:g} s"
-                            + (f"; last error: {errors[-1]}" if errors else
-                               f"; camera figures: {window.camera.figures.text()}"))
+        if camera_failed:
+            outcome["error"] = f"no screenshot: the camera failed: {camera_failed}"
+        else:
+            outcome["error"] = (f"no camera frame with landmarks was shown within {timeout:g} s"
+                                + (f"; last error: {errors[-1]}" if errors else
+                                   f"; camera figures: {window.camera.figures.text()}"))
         window.close()
         app.quit()
 
     window.camera.frame_with_landmarks_shown.connect(lambda: QTimer.singleShot(SCREENSHOT_SETTLE_MS, grab))
+    # A camera that fails (a bad spec, a missing file) will not recover: give up at once instead
+    # of waiting out the timeout.
+    window.camera.worker.failed.connect(lambda m: QTimer.singleShot(0, lambda: give_up(m)))
     QTimer.singleShot(int(timeout * 1000), give_up)
     app.exec()
     if not outcome.get("ok"):

@@ -15,7 +15,7 @@ from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QHBoxLayout, QLabel, QLineEdit,
                                QPushButton, QSizePolicy, QSpinBox, QStackedWidget, QVBoxLayout, QWidget)
 
-from faceapp.hardware.camera import FrameSource
+from faceapp.hardware.camera import MAX_WEBCAM_INDEX, FrameSource, webcam_index
 from faceapp.hardware.head import Head
 from faceapp.hardware.rig import open_camera
 from faceapp.hardware.transport import Transport
@@ -26,6 +26,8 @@ from faceapp.gui.session import Session
 SOURCES = (("sim", "Simulated camera"), ("webcam", "Webcam"), ("video", "Video file"), ("folder", "Image folder"))
 NO_EXTRACTOR = "none"
 DISPLAY_INTERVAL_MS = 10
+FOLDER_FPS = 5.0
+"""An image folder plays at this rate, looping, so each picture can be seen (30 fps flashed by)."""
 
 
 @dataclass(frozen=True)
@@ -43,8 +45,9 @@ class CameraChoice:
         spec = str(spec).strip()
         if spec == "sim" or spec.startswith("sim:"):
             return cls("sim", 0, "" if spec == "sim" else spec, extractor)
-        if spec.isdigit():
-            return cls("webcam", int(spec), "", extractor)
+        index = webcam_index(spec)  # None if not a number; UserError above the largest index
+        if index is not None:
+            return cls("webcam", index, "", extractor)
         return cls("folder" if Path(spec).is_dir() else "video", 0, spec, extractor)
 
     def spec(self) -> str:
@@ -80,7 +83,7 @@ class CameraPanel(QWidget):
             self.source.model().item(0).setEnabled(False)
             self.source.setItemData(0, "no 'sim' camera kind is registered", Qt.ItemDataRole.ToolTipRole)
         self.index = QSpinBox()
-        self.index.setRange(0, 63)
+        self.index.setRange(0, MAX_WEBCAM_INDEX)
         self.index.setPrefix("index ")
         self.path = QLineEdit()
         self.path.setPlaceholderText("path…")
@@ -96,6 +99,8 @@ class CameraPanel(QWidget):
         self.detail.addWidget(self.index)
         self.detail.addWidget(path_box)
         self.source.currentIndexChanged.connect(self._source_changed)
+        self.index.editingFinished.connect(self._choice_changed)
+        self.path.returnPressed.connect(self._choice_changed)
 
         self.extractor = QComboBox()
         self.extractor.addItem(NO_EXTRACTOR)
@@ -175,6 +180,11 @@ class CameraPanel(QWidget):
         self.path.setText("" if choice.source == "sim" else choice.path)
         self._sim_spec = choice.path if choice.source == "sim" else ""
         self.set_extractor_choice(choice.extractor)
+        if choice.source != "sim" and self.extractor.currentText() in ("sim", NO_EXTRACTOR) \
+                and choice.extractor != NO_EXTRACTOR:
+            # The sim extractor reads the simulator's ground truth: a video, folder or webcam needs
+            # one that sees pixels.
+            self.set_extractor_choice(self.default_extractor())
 
     def set_extractor_choice(self, name: str) -> None:
         """Select extractor ``name`` in the picker (if registered and available)."""
@@ -205,8 +215,10 @@ class CameraPanel(QWidget):
             head: Head = self.session.head
             transport: Transport | None = self.session.link.transport
 
-            def opener(spec=spec, head=head, transport=transport) -> FrameSource:
-                return open_camera(spec, head=head, transport=transport, reg=self.reg)
+            options = {"fps": FOLDER_FPS, "loop": True} if choice.source == "folder" else {}
+
+            def opener(spec=spec, head=head, transport=transport, options=options) -> FrameSource:
+                return open_camera(spec, head=head, transport=transport, reg=self.reg, **options)
 
             describe = describe or spec
         self.view.reset()
@@ -217,6 +229,7 @@ class CameraPanel(QWidget):
     def stop(self) -> None:
         self.worker.stop()
         self.view.set_message("camera stopped")
+        self.figures.setText("camera stopped")
 
     def films_session_head(self) -> bool:
         """True when the picture depends on the head and transport (the simulated camera)."""
@@ -235,7 +248,10 @@ class CameraPanel(QWidget):
             self.frame_with_landmarks_shown.emit()
 
     def _update_figures(self) -> None:
-        if not self.worker.running and self.view.frames_shown == 0:
+        if not self.worker.running:
+            # No old numbers once the camera stopped: they would read as a live view.
+            if self.figures.text() != "camera stopped":
+                self.figures.setText("camera stopped")
             return
         st = self.worker.stats()
         parts = [f"view {self.view.display_fps():.1f} fps", f"camera {st.camera_fps:.1f} fps"]
@@ -260,6 +276,19 @@ class CameraPanel(QWidget):
             # The sim extractor reads the simulator's ground truth; other cameras have none.
             self.set_extractor_choice(self.default_extractor())
         self.path.setPlaceholderText("image folder…" if key == "folder" else "video file…")
+        self._choice_changed()
+
+    def _choice_changed(self, *_args) -> None:
+        """A new camera choice takes effect: a running camera is reopened with it; a stopped one
+        shows no old picture under the new label."""
+        if not hasattr(self, "view"):
+            return                              # still building the panel
+        if self.worker.running:
+            self.start()
+        else:
+            self.view.reset()
+            label = self.source.currentText().lower()
+            self.view.set_message(f"{label}: press Start")
 
     def _extractor_changed(self, text: str) -> None:
         if self.worker.running:

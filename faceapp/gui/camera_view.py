@@ -30,7 +30,8 @@ class CameraView(pg.GraphicsLayoutWidget):
         super().__init__(parent)
         self.setBackground((24, 24, 28))
         self.ci.setContentsMargins(0, 0, 0, 0)
-        self.viewbox = self.addViewBox(lockAspect=True, invertY=True, enableMouse=True)
+        # No mouse zoom or pan: a wheel over the picture used to zoom it with no way back.
+        self.viewbox = self.addViewBox(lockAspect=True, invertY=True, enableMouse=False)
         self.viewbox.setMenuEnabled(False)
         self.image = pg.ImageItem(axisOrder="row-major")
         self.viewbox.addItem(self.image)

@@ -164,7 +164,10 @@ class CameraWorker(QObject):
         try:
             source = request.opener()
         except Exception as exc:  # noqa: BLE001 - shown to the operator
-            self.failed.emit(f"cannot open camera {request.describe}: {_message(exc)}")
+            text = _message(exc)
+            # The camera's own message often names the camera already ("cannot open camera 0: ...").
+            self.failed.emit(text if text.startswith("cannot open camera") else
+                             f"cannot open camera {request.describe}: {text}")
             _end_camera(stop, frames)
             return
         self.source = source

@@ -118,8 +118,10 @@ class ConnectionPanel(QWidget):
         self.connect_button.setMinimumWidth(96)
         self.status = QLabel()
         self.status.setTextInteractionFlags(Qt.TextInteractionFlag.TextSelectableByMouse)
-        self.status.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Preferred)
-        self.status.setMinimumWidth(260)
+        # The status takes the room that is left and never widens the window (full text in the
+        # tooltip and in Messages).
+        self.status.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Preferred)
+        self.status.setMinimumWidth(180)
         self.port_label, self.baud_label = QLabel("Port"), QLabel("Baud")
         layout = QHBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
@@ -147,15 +149,16 @@ class ConnectionPanel(QWidget):
                  kind: str | None = None) -> None:
         """Fill the fields from the head file (or the given remembered values)."""
         kind = kind or head.transport_kind
-        if self.kind.findText(kind) < 0:
-            self._show("error", f"transport {kind!r} of head {head.name} is not registered; "
-                                f"pick another (e.g. null for a dry run)")
-        else:
+        registered = self.kind.findText(kind) >= 0
+        if registered:
             self.kind.setCurrentText(kind)
         self.port.setCurrentText(port or str(head.transport.get("port", "") or ""))
         self.baud.setCurrentText(str(baudrate or head.transport.get("baudrate", 115200)))
         self._kind_changed(self.kind.currentText())
-        if self.state != "error":
+        if not registered:
+            self._show("error", f"transport {kind!r} of head {head.name} is not registered; "
+                                f"pick another (e.g. null for a dry run)")
+        else:
             self._show("disconnected", "not connected")
 
     def current_kind(self) -> str:
@@ -195,6 +198,12 @@ class ConnectionPanel(QWidget):
         if needs_port and not port:
             self._show("error", "give a serial port or URL to connect")
             return
+        head = self.session.head
+        if kind == "sim" and head.transport_kind != "sim":
+            # The sim transport moves a simulated face of its own: "connected" would be a lie here.
+            self._show("error", f"the sim transport drives only the simulated head, not {head.name}; "
+                                f"pick {head.transport_kind} to reach it, or null for a dry run")
+            return
         baud = self.current_baudrate()
         if needs_port and baud is None:
             self._show("error", f"baud rate {self.baud.currentText()!r} is not a number")
@@ -204,6 +213,10 @@ class ConnectionPanel(QWidget):
 
     def disconnect_head(self) -> None:
         self.session.disconnect_head()
+
+    def toggle(self) -> None:
+        """Connect, or disconnect when connected (the Head menu's Connect / Disconnect)."""
+        self._toggle()
 
     def _toggle(self) -> None:
         if self.session.link.is_open or self.state == "connecting":
@@ -217,6 +230,8 @@ class ConnectionPanel(QWidget):
         on = self.needs_port()
         for w in (self.port_label, self.port, self.refresh_button, self.baud_label, self.baud):
             w.setVisible(on)
+        if self.state == "error":            # an old error belongs to the old choice
+            self._show("disconnected", "not connected")
 
     def _on_connected(self, describe: str) -> None:
         t = self.session.link.transport
@@ -236,7 +251,9 @@ class ConnectionPanel(QWidget):
     def _update_count(self) -> None:
         t = self.session.link.transport
         if self.state == "connected" and t is not None:
-            self.status.setText(f"{self._dot('connected')} {html.escape(self._describe)} · {t.writes} pose{'s' if t.writes != 1 else ''} sent")
+            text = f"{self._describe} · {t.writes} pose{'s' if t.writes != 1 else ''} sent"
+            self.status.setText(f"{self._dot('connected')} {html.escape(text)}")
+            self.status.setToolTip(text)
 
     def _show(self, state: str, text: str) -> None:
         self.state = state

@@ -66,7 +66,7 @@ class MainWindow(QMainWindow):
                                         Qt.DockWidgetArea.BottomDockWidgetArea)
         self.resizeDocks([self.actuator_dock], [470], Qt.Orientation.Horizontal)
         self.resizeDocks([self.actuator_dock, self.pose_dock], [660, 170], Qt.Orientation.Vertical)
-        self.resizeDocks([self.messages_dock], [110], Qt.Orientation.Vertical)
+        self.resizeDocks([self.messages_dock], [150], Qt.Orientation.Vertical)
         self._menus()
 
         # -- wiring --------------------------------------------------------------------------
@@ -116,13 +116,53 @@ class MainWindow(QMainWindow):
         file_menu.addSeparator()
         self._action(file_menu, "Quit", self.close, QKeySequence.StandardKey.Quit)
         head_menu = self.menuBar().addMenu("&Head")
+        self._action(head_menu, "Connect / Disconnect", lambda: self.connection.toggle(), "Ctrl+K")
+        head_menu.addSeparator()
         self._action(head_menu, "Neutral (Esc)", self.session.escape)
-        self._action(head_menu, "Randomize", lambda: self.session.randomize())
+        self._action(head_menu, "Randomize", lambda: self.session.randomize(), "Ctrl+R")
+        self._action(head_menu, "Random walk (start/stop)", lambda: self.actuators.walk_button.click(), "Ctrl+W")
         view_menu = self.menuBar().addMenu("&View")
         for dock in (self.actuator_dock, self.pose_dock, self.messages_dock):
             view_menu.addAction(dock.toggleViewAction())
         help_menu = self.menuBar().addMenu("&Help")
+        self._action(help_menu, "Keyboard shortcuts", self.show_shortcuts, QKeySequence.StandardKey.HelpContents)
+        self._action(help_menu, "Documentation (README)", self.open_docs)
         self._action(help_menu, "Plugin problems…", self.show_plugin_failures)
+        help_menu.addSeparator()
+        self._action(help_menu, "About faceapp", self.show_about)
+
+    SHORTCUTS = (("Esc", "e-stop: stop jobs and ease the head to neutral within its speed limits"),
+                 ("Ctrl+K", "connect or disconnect the head"), ("Ctrl+R", "a random pose"),
+                 ("Ctrl+W", "start or stop the random walk"), ("Ctrl+O", "open a head file"),
+                 ("Ctrl+Q", "quit"), ("F1", "this list"),
+                 ("Mouse wheel", "moves a slider or spin box only after it was clicked (focused)"))
+
+    def show_shortcuts(self) -> None:
+        rows = "".join(f"<tr><td><b>{k}</b>&nbsp;&nbsp;</td><td>{v}</td></tr>" for k, v in self.SHORTCUTS)
+        QMessageBox.information(self, "Keyboard shortcuts", f"<table>{rows}</table>")
+
+    def open_docs(self) -> None:
+        from PySide6.QtCore import QUrl
+        from PySide6.QtGui import QDesktopServices
+
+        readme = Path(__file__).resolve().parents[2] / "README.md"
+        if not readme.is_file():
+            self.note("info", "documentation: README.md and docs/ in the faceapp source folder "
+                              "(`faceapp --help` lists every command)")
+            return
+        if not QDesktopServices.openUrl(QUrl.fromLocalFile(str(readme))):
+            self.note("info", f"documentation: {readme}")
+
+    def show_about(self) -> None:
+        from faceapp import __version__
+
+        QMessageBox.about(self, "About faceapp",
+                          f"<b>faceapp {__version__}</b><br>Learn how to move an android robot head's actuators "
+                          "so that its face shows a wanted expression, and mirror a human face onto it "
+                          "(after Heisler &amp; Becker-Asano, HRI 2024, and Auflem et al. 2022).<br><br>"
+                          f"Head: {self.session.head.label} ({self.session.head.name})<br>"
+                          f"Plugins: {len(self.reg.manager.list_name_plugin())} loaded, {len(self.failures)} failed<br>"
+                          "Documentation: README.md and docs/ of the project; Help ▸ Keyboard shortcuts")
 
     def _action(self, menu, text: str, fn, shortcut=None) -> QAction:
         action = QAction(text, self)
@@ -187,6 +227,7 @@ class MainWindow(QMainWindow):
             self.camera.start()
 
     def _on_connected(self, describe: str) -> None:
+        self._connected_head = self.session.head.name
         self.note("info", f"connected to {self.session.head.name} via {describe}")
         if self.camera.films_session_head() and not self._closed:
             self.camera.start()
@@ -199,10 +240,12 @@ class MainWindow(QMainWindow):
                                  "it follows the sliders only with the sim transport")
 
     def _on_disconnected(self, why: str) -> None:
+        # The link may close after the head changed: name the head that was connected.
+        name = getattr(self, "_connected_head", "") or self.session.head.name
         if why:
-            self.note("error", f"{self.session.head.name} disconnected: {why}")
+            self.note("error", f"{name} disconnected: {why}")
         else:
-            self.note("info", f"{self.session.head.name} disconnected")
+            self.note("info", f"{name} disconnected")
 
     # -- settings ------------------------------------------------------------------------------
     def _restore_camera_choice(self) -> None:

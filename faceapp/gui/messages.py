@@ -21,6 +21,10 @@ class MessagesPanel(QPlainTextEdit):
         super().__init__(parent)
         self.setReadOnly(True)
         self.setMaximumBlockCount(MAX_LINES)
+        # Long errors wrap instead of running off to the right; the panel is tall enough for
+        # several of them (and can be dragged taller or floated from View).
+        self.setLineWrapMode(QPlainTextEdit.LineWrapMode.WidgetWidth)
+        self.setMinimumHeight(self.fontMetrics().lineSpacing() * 6)
         self.entries: list[tuple[str, str]] = []
         """(level, text) of every message, oldest first (the widget keeps the last MAX_LINES)."""
 

@@ -42,8 +42,17 @@ def camera_kind_for(spec: str, reg: Registries | None = None):
                 return kind
         except Exception:  # noqa: BLE001 - a faulty accepts() must not hide the others
             continue
+    if _looks_like_a_path(spec) and not Path(spec).exists():
+        raise UserError(f"camera {spec}: no such file or folder (give a video file, an image folder, "
+                        "a webcam index or sim)")
     known = ", ".join(f"{k.name} ({k.description})" for k in reg.frame_sources) or "none registered"
     raise UserError(f"no camera kind accepts {spec!r}; known kinds: {known}")
+
+
+def _looks_like_a_path(spec: str) -> bool:
+    """A spec meant as a file or folder: it has a folder separator or a file suffix, and no URL
+    scheme (``rtsp://...`` is a stream for OpenCV, not a path)."""
+    return "://" not in spec and (("/" in spec or "\\" in spec) or bool(Path(spec).suffix))
 
 
 def open_camera(spec: str, head: Head | None = None, transport: Transport | None = None,

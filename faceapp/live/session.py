@@ -102,7 +102,7 @@ class Session:
         """Esc: stop every running job, then put the head at neutral."""
         self.stop_requested.emit()
         self.neutral()
-        self.note("info", "Esc: jobs stopped, head sent to neutral")
+        self.note("info", "Esc: jobs stopped, head easing to neutral within its speed limits")
 
     def note(self, level: str, text: str) -> None:
         """Tell the operator something (``info``, ``warning`` or ``error``)."""
