@@ -72,11 +72,11 @@ def make_dataset(folder: Path, rows: int = 12) -> Path:
     lines = [",".join(samples_header(head.names)) + "\n"]
     for r in range(rows):
         step, kind = r // 3, ("neutral" if (r // 3) % 2 == 0 else "random")
-        values = head.neutral.astype(float).copy()
-        if kind == "random":
-            for a in head.learned:
-                values[head.index(a.name)] = float(rng.integers(0, 256))
-        if r % 3 == 0:
+        if r % 3 == 0:  # one pose per hold of three frames
+            values = head.neutral.astype(float).copy()
+            if kind == "random":
+                for a in head.learned:
+                    values[head.index(a.name)] = float(rng.integers(0, 256))
             transport.send_now(values)
             transport.clock.sleep(head.settle)
             cam.flush()

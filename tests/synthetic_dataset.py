@@ -213,7 +213,7 @@ def write_synthetic_dataset(root: Path, n_random: int = 120, hold_frames: int = 
         "format": 1, "head": head.to_dict(),
         "protocol": {"name": "random-motion", "random_frames": n_random, "hold_frames": hold_frames,
                      "interp_steps": interp_steps, "neutral_ratio": 0.5, "settle": 0.25},
-        "seed": seed, "camera": "synthetic", "app_version": __version__, "status": "complete",
+        "seed": seed, "camera": {"spec": "synthetic", "kind": "synthetic"}, "app_version": __version__, "status": "complete",
         "counts": {"rows": len(rows), "random_holds": n_random},
     }
     (root / "dataset.json").write_text(json.dumps(meta, indent=2))

@@ -68,7 +68,7 @@ def test_opencv_errors_are_clear(reg, tmp_path):
         open_camera(str(bad), reg=reg)
     with pytest.raises(UserError, match="no such video file"):
         open_camera("opencv:" + str(tmp_path / "missing.mp4"), reg=reg)
-    with pytest.raises(UserError, match="no camera kind accepts"):
+    with pytest.raises(UserError, match="missing.mp4: no such file or folder"):
         open_camera(str(tmp_path / "missing.mp4"), reg=reg)
 
 

@@ -83,7 +83,7 @@ def test_extract_resumes_after_an_interruption(dataset, capsys):
     np.testing.assert_array_equal(again.aus, full.aus)
 
 
-def test_extract_resume_after_the_neutral_frames_restarts_tracking(dataset, tmp_path):
+def test_extract_resume_after_the_neutral_frames_is_the_same_as_one_run(dataset, tmp_path):
     from faceapp.features.extraction import extract_dataset
 
     opts = {"neutral_frames": 3}
@@ -98,9 +98,8 @@ def test_extract_resume_after_the_neutral_frames_restarts_tracking(dataset, tmp_
     assert path.read_text().split("\n")[:8] == lines[:8]     # kept byte for byte
     np.testing.assert_array_equal(again.frame, np.arange(1, 13))
     np.testing.assert_array_equal(again.success, full.success)
-    ok = full.success
-    # Tracking restarted at row 7: landmarks agree within a few pixels (AUs are not promised).
-    assert np.abs(again.landmarks_2d[ok] - full.landmarks_2d[ok]).max() <= 4.0
+    # The chunk the resume point lies in is replayed from its start: the same file as one run.
+    assert path.read_text().split("\n") == lines
 
 
 def test_extract_refuses_a_broken_dataset_without_losing_rows(dataset, capsys):

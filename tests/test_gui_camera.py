@@ -230,23 +230,31 @@ def test_contour_polyline_and_pose_axes():
     assert pose_axes(np.full(3, np.nan), np.zeros(2), 1.0) is None
 
 
-def test_screenshot_command_saves_the_window_with_landmarks(qapp, tmp_path, capsys):
-    from faceapp.cli import main
+def _gui(*args: str):
+    """``faceapp gui`` in its own process: its app.exec()/quit() must not leave this test process's
+    QApplication in a state that stalls later tests' event processing."""
+    import os
+    import subprocess
+    import sys
 
+    return subprocess.run([sys.executable, "-m", "faceapp", "gui", *args], capture_output=True, text=True,
+                          timeout=240, env={**os.environ, "QT_QPA_PLATFORM": "offscreen"})
+
+
+def test_screenshot_command_saves_the_window_with_landmarks(tmp_path):
     out = tmp_path / "shot.png"
-    assert main(["gui", "--screenshot", str(out)]) == 0
+    r = _gui("--screenshot", str(out))
+    assert r.returncode == 0, r.stderr
     img = cv2.imread(str(out))
     assert img.shape == (900, 1400, 3)
     landmark_pink = np.all(np.abs(img.astype(int) - (200, 90, 255)) < 40, axis=2)   # BGR of the dots
     assert landmark_pink.sum() > 68 * 4
-    assert "screenshot saved" in capsys.readouterr().out
+    assert "screenshot saved" in r.stdout
 
 
-def test_screenshot_gives_up_with_a_clear_error(qapp, tmp_path, capsys):
-    from faceapp.cli import main
-
+def test_screenshot_gives_up_with_a_clear_error(tmp_path):
     out = tmp_path / "shot.png"
-    assert main(["gui", "--screenshot", str(out), "--timeout", "0.05"]) == 2
-    assert "no camera frame with landmarks was shown within 0.05 s" in capsys.readouterr().err
+    r = _gui("--screenshot", str(out), "--timeout", "0.05")
+    assert r.returncode == 2
+    assert "no camera frame with landmarks was shown within 0.05 s" in r.stderr
     assert not out.exists()
-    assert not [t for t in threading.enumerate() if t.name.startswith("faceapp-")]

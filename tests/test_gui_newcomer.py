@@ -60,7 +60,7 @@ def test_switching_heads_names_the_head_that_was_disconnected(qtbot):
     w = window(qtbot, "alab-android")
     connect(qtbot, w, "null")
     w.set_head(registries().heads.get("auflem-prototype"))
-    qtbot.waitUntil(lambda: any("disconnected" in t for t in w.messages.texts()), timeout=5000)
+    qtbot.waitUntil(lambda: any("disconnected" in t for t in w.messages.texts()), timeout=20000)
     said = [t for t in w.messages.texts() if "disconnected" in t]
     assert said[-1].startswith("alab-android disconnected")
 

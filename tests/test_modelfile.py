@@ -61,7 +61,7 @@ def test_train_writes_a_model_that_a_new_process_loads_identically(dataset, feat
     assert proc.returncode == 0, proc.stderr
     there = np.load(res_path)
     assert there.shape == (len(d), len(d.actuators))
-    np.testing.assert_array_equal(here, there)
+    np.testing.assert_allclose(here, there, rtol=1e-9, atol=1e-9)   # BLAS may round differently per process
     # The predictions are real: close to the commanded values on the training data.
     assert np.sqrt(np.mean((there - d.Y) ** 2)) < 40
 
@@ -115,7 +115,8 @@ def model_file(dataset, tmp_path_factory):
     d = learning.load_training_data(dataset, kinds=("aus",))["aus"]
     fitted = learning.fit_model("ridge", d.X, d.Y)
     path = tmp_path_factory.mktemp("m") / "ridge.faceapp"
-    save_model(path, fitted.estimator, {"actuators": d.actuators, "feature_kind": "aus", "n_features": 17})
+    save_model(path, fitted.estimator, {"head": d.head.to_dict(), "actuators": d.actuators, "feature_kind": "aus",
+                                        "n_features": 17})
     return path
 
 

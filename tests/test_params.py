@@ -125,11 +125,12 @@ def test_the_recording_parameters_are_declared_once_with_todays_defaults():
     by_name = {p.name: p for p in RECORD_PARAMS}
     assert [p.flag for p in RECORD_PARAMS if p.cli] == [
         "--random-frames", "--neutral-ratio", "--interp-steps", "--hold-frames", "--seed", "--settle", "--sobol",
-        "--png", "--jpeg-quality"]
+        "--png", "--jpeg-quality", "--neutral-jpeg-quality", "--interp-frames"]
     assert set(SCHEDULE_PARAMS) <= set(RECORD_PARAMS) and len(by_name) == len(RECORD_PARAMS)
     assert {n: p.default for n, p in by_name.items()} == {
         "random_frames": 500, "neutral_ratio": 0.75, "interp_steps": 4, "hold_frames": 7, "seed": 0,
-        "settle": 0.25, "sampler": "uniform", "image_format": "jpg", "jpeg_quality": 95, "png_compression": 1}
+        "settle": 0.25, "sampler": "uniform", "image_format": "jpg", "jpeg_quality": 75, "neutral_jpeg_quality": 40,
+        "png_compression": 1, "interp_frames": "preview"}
     assert RecordSettings().values() == {n: p.default for n, p in by_name.items()}
     assert by_name["jpeg_quality"].vmin == 1 and by_name["jpeg_quality"].vmax == 100  # what a form's spin box needs
     assert by_name["image_format"].choices == ("jpg", "png")

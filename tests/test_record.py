@@ -89,7 +89,8 @@ def test_flush_defeats_stale_frames(head, tmp_path):
     flushes after settling; a camera that ignores flush shows the previous pose (control)."""
     for honour, should_match in [(True, True), (False, False)]:
         out = tmp_path / f"d{honour}"
-        record(head, out, n=3, cam={"stale": 4, "honour_flush": honour})
+        record(head, out, n=3, cam={"stale": 4, "honour_flush": honour}, jpeg_quality=95, neutral_jpeg_quality=95,
+               interp_frames="full")
         ds = Dataset.open(out)
         s = ds.samples()
         filmed = np.array([filmed_values(ds.frame_path(f), len(head)) for f in s.frame])
@@ -116,12 +117,32 @@ def test_ground_truth_goes_to_features_sim_csv(head, tmp_path):
 
 def test_png_frames_are_lossless(head, tmp_path):
     out = tmp_path / "d"
-    record(head, out, n=1, image_format="png")
+    record(head, out, n=1, image_format="png", interp_frames="full")   # the lossless option: every frame whole
     ds = Dataset.open(out)
     s = ds.samples()
     assert s.frame[0].endswith(".png")
     for r in (0, len(s) // 2, len(s) - 1):
         np.testing.assert_array_equal(filmed_values(ds.frame_path(s.frame[r]), len(head)), s.values[r])
+
+
+def test_default_frames_random_holds_finer_interpolation_as_previews(head, tmp_path):
+    """The default footprint (docs/PERFORMANCE.md): random holds at JPEG quality 75, neutral holds at
+    40, interpolation frames as quarter-size previews, which extraction skips."""
+    out = tmp_path / "d"
+    record(head, out, n=1)
+    ds = Dataset.open(out)
+    s = ds.samples()
+    assert ds.meta["frames"] == {"format": "jpg", "jpeg_quality": 75, "neutral_jpeg_quality": 40, "interp": "preview"}
+    shape = {k: cv2.imread(str(ds.frame_path(s.frame[s.rows(k)[0]]))).shape for k in ("random", "neutral", "interp")}
+    assert shape["random"] == shape["neutral"] and shape["interp"][:2] == (shape["random"][0] // 4, shape["random"][1] // 4)
+    size = {k: np.mean([ds.frame_path(f).stat().st_size for f in s.frame[s.rows(k)]]) for k in ("random", "neutral")}
+    assert size["random"] > size["neutral"]      # the frames the models learn from are kept finer
+    r = s.rows("random")[0]
+    assert np.abs(filmed_values(ds.frame_path(s.frame[r]), len(head)) - s.values[r]).max() <= 6
+    from faceapp.features.extraction import _frame_paths
+
+    paths = _frame_paths(ds)
+    assert [p is None for p in paths] == [k == "interp" for k in s.kind]
 
 
 def test_stop_then_resume_equals_uninterrupted(head, tmp_path):

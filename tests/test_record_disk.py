@@ -50,7 +50,7 @@ def test_file_size_limit_stops_cleanly_and_resumes(tmp_path):
     def limit() -> None:  # in the child: files may not grow past 50 kB (a noisy frame is bigger)
         resource.setrlimit(resource.RLIMIT_FSIZE, (50_000, 50_000))
 
-    r = run(record_cmd(out, cam), preexec_fn=limit)
+    r = run(record_cmd(out, cam, "--neutral-jpeg-quality", "95", "--interp-frames", "full"), preexec_fn=limit)
     assert r.returncode == 2, r.stderr
     assert "faceapp: error: cannot write" in r.stderr and "000020.jpg" in r.stderr
     assert "File too large" in r.stderr and "Traceback" not in r.stderr

@@ -166,7 +166,7 @@ def test_open_mouth_is_dark_inside(head, rig):
         f = rig(_pose(head, **values))
         lm = f.truth.landmarks_2d
         gap = np.zeros(f.image.shape[:2], np.uint8)
-        # between the teeth (neutral inner lower lip) and the dropped inner lower lip
+        # between the closed lips' meet line (neutral inner lower lip) and the dropped inner lower lip
         poly = np.vstack([neutral.truth.landmarks_2d[[65, 66, 67]], lm[[67, 66, 65]]])
         cv2.fillPoly(gap, [np.round(poly).astype(np.int32)], 1)
         inner = cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY)[gap > 0]
@@ -240,3 +240,27 @@ def test_contact_sheet_shows_neutral_and_every_actuator_at_max(head):
         assert np.abs(img.astype(int) - neutral).mean() > 0.05, label   # every actuator shows
     canvas = sheet(tiles)
     assert canvas.shape[1] == 5 * 256 and canvas.shape[0] > 3 * 256 and canvas.dtype == np.uint8
+
+
+def test_neutral_face_has_closed_lips_and_no_teeth(head, rig):
+    """The rest pose is neutral (issue 14): the lips meet, nothing between them is teeth-white or
+    mouth-dark, and the mouth corners sit level with the lips' middle; the smile comes only from
+    mouth_corner_up."""
+    f = rig(head.neutral)
+    lm = f.truth.landmarks_2d
+    np.testing.assert_allclose(lm[[61, 62, 63], 1], lm[[67, 66, 65], 1], atol=1.0)   # lips meet
+    mouth = np.zeros(f.image.shape[:2], np.uint8)
+    cv2.fillPoly(mouth, [np.round(lm[48:60]).astype(np.int32)], 1)
+    lab = cv2.cvtColor(f.image, cv2.COLOR_BGR2LAB).astype(int)[mouth > 0]
+    teeth = (lab[:, 0] > 170) & (lab[:, 1] - 128 < 8)        # bright and grey
+    dark = lab[:, 0] < 90
+    assert mouth.sum() > 1500 and teeth.mean() < 0.01 and dark.mean() < 0.01, (teeth.mean(), dark.mean())
+    tilt = (lm[45, 1] - lm[36, 1]) / (lm[45, 0] - lm[36, 0])     # the head is a little rolled
+
+    def corner_lift(pts):      # how far the outer corners sit above the lips' middle, level-corrected
+        mid = (pts[62] + pts[66]) / 2
+        return np.mean([mid[1] + tilt * (pts[i, 0] - mid[0]) - pts[i, 1] for i in (48, 54)])
+
+    assert abs(corner_lift(lm)) < 3.0, corner_lift(lm)
+    smile = rig(_pose(head, mouth_corner_up=255)).truth.landmarks_2d
+    assert corner_lift(smile) > 8.0, corner_lift(smile)

@@ -10,6 +10,7 @@ of ~3,500 frames, see the per-frame row); ``faceapp evaluate`` prints its total 
 """
 from __future__ import annotations
 
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -76,11 +77,26 @@ def run(quick: bool = False) -> list[dict]:
     def evaluate() -> None:
         last.append(evaluation.evaluate_data(data, seed=0))
 
+    from faceapp.util.cores import default_jobs
+
+    jobs = max(2, default_jobs())
+    par: list = []
+
+    def evaluate_parallel() -> None:
+        par.append(evaluation.evaluate_data(data, seed=0, jobs=jobs))
+
     runs = 1 if quick else 3
-    med, _ = median_ms(evaluate, runs=runs, warmup=0)
+    evaluate_parallel()   # worker processes started (joblib keeps them for the next calls)
+    seq_t, par_t = [], []
+    for _ in range(runs):  # interleaved, so a change in the machine's load hits both alike
+        seq_t.append(median_ms(evaluate, runs=1, warmup=0)[0])
+        par_t.append(median_ms(evaluate_parallel, runs=1, warmup=0)[0])
+    med, base = statistics.median(par_t), statistics.median(seq_t)
     ev = last[-1]
-    rows.append({"stage": "learn", "what": f"evaluate 500 holds: {len(ev.results)} configs + PCA sweep",
-                 "median_ms": med, "runs": runs})
+    same = all(np.allclose(a.rmse, b.rmse, rtol=1e-9, atol=0) for a, b in zip(ev.results, par[-1].results))
+    rows.append({"stage": "learn", "what": f"evaluate 500 holds: {len(ev.results)} configs + PCA sweep, --jobs {jobs}",
+                 "median_ms": med, "runs": runs, "baseline": "one process, grid search on 2 (before issue 16)",
+                 "baseline_ms": base, "ratio": base / med, "same_results": same})
     for r in ev.results:
         rows.append({"stage": "learn", "what": f"fit {r.config.key} ({r.n_features} features)",
                      "median_ms": 1000.0 * r.fit_seconds, "runs": 1})
@@ -92,15 +108,19 @@ def run(quick: bool = False) -> list[dict]:
     med, _ = median_ms(lambda: fitted.estimator.predict(x1), runs=50 if quick else 200)
     rows.append({"stage": "learn", "what": "predict one frame: ours (ridge, 2304 pixels)", "median_ms": med,
                  "runs": 50 if quick else 200})
+    dd = data["distances"]
+    dist_fit = fit_model("ridge", dd.X[:400], dd.Y[:400])
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "m.faceapp"
 
         def roundtrip() -> None:
-            save_model(path, fitted.estimator, {"actuators": d.actuators}, overwrite=True)
+            save_model(path, dist_fit.estimator, {"head": dd.head.to_dict(), "actuators": dd.actuators,
+                                                  "feature_kind": "distances", "n_features": int(dd.X.shape[1]),
+                                                  "feature_names": dd.feature_names}, overwrite=True)
             load_model(path)
 
         med, _ = median_ms(roundtrip, runs=3 if quick else 10, warmup=1)
-        rows.append({"stage": "learn", "what": "save + load model file (ours)", "median_ms": med,
+        rows.append({"stage": "learn", "what": "save + load model file (distances + ridge)", "median_ms": med,
                      "runs": 3 if quick else 10, "bytes": path.stat().st_size})
     return rows
 

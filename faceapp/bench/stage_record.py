@@ -3,8 +3,9 @@
 Rows, per frame unless said otherwise:
 
 - ``render``: the simulated camera's ``read`` (after send, settle, flush), on the recording thread;
-- ``encode``: JPEG quality 95 (the default), the same face without sensor noise (how much of a
-  frame's size is noise), and lossless PNG;
+- ``encode``: JPEG at the default quality (55) with quality 95 (the default before issue 16) as the
+  baseline, an interpolation frame's quarter-size preview, the same face without sensor noise (how
+  much of a frame's size is noise), and lossless PNG;
 - ``truth row``: formatting the ground-truth row of ``features/sim.csv``;
 - ``write``: the encoded bytes to a new file;
 - ``pipeline without render``: the recorder fed one pre-rendered frame over and over, so it shows
@@ -136,17 +137,25 @@ def run(quick: bool = False) -> list[dict]:
     tmp = Path(tempfile.mkdtemp(prefix="faceapp-bench-record-"))
     try:
         jpg = RecordSettings(image_format="jpg")
+        q95 = RecordSettings(image_format="jpg", jpeg_quality=95)
         enc_ms, _ = median_ms(lambda: encode_image(image, jpg), runs)
+        base_ms, _ = median_ms(lambda: encode_image(image, q95), runs)
         jpg_bytes = len(encode_image(image, jpg))
-        rows.append({"stage": STAGE, "what": f"encode JPEG q95 {image.shape[1]}x{image.shape[0]}", "median_ms": enc_ms,
-                     "runs": runs, "bytes": jpg_bytes, "projected_500_poses_MB": jpg_bytes * FRAMES_500 / 1e6})
+        base_bytes = len(encode_image(image, q95))
+        rows.append({"stage": STAGE, "what": f"encode JPEG q{jpg.jpeg_quality} {image.shape[1]}x{image.shape[0]}",
+                     "median_ms": enc_ms, "runs": runs, "bytes": jpg_bytes, "baseline": "JPEG q95",
+                     "baseline_ms": base_ms, "baseline_bytes": base_bytes, "bytes_ratio": jpg_bytes / base_bytes,
+                     "projected_500_poses_MB": jpg_bytes * FRAMES_500 / 1e6})
+        ms, _ = median_ms(lambda: encode_image(image, jpg, preview=True), runs)
+        rows.append({"stage": STAGE, "what": "encode an interpolation frame's preview (1/4 size)", "median_ms": ms,
+                     "runs": runs, "bytes": len(encode_image(image, jpg, preview=True))})
         quiet = _sim_rig("sim:noise=0")
         if quiet is not None:
             qh, qt, qc = quiet
             qimg = _shoot(qt, qc, qh).image
             ms, _ = median_ms(lambda: encode_image(qimg, jpg), runs)
             nb = len(encode_image(qimg, jpg))
-            rows.append({"stage": STAGE, "what": "encode JPEG q95, same camera without sensor noise",
+            rows.append({"stage": STAGE, "what": f"encode JPEG q{jpg.jpeg_quality}, same camera without sensor noise",
                          "median_ms": ms, "runs": runs, "bytes": nb,
                          "noise_share_of_jpeg_bytes": 1 - nb / jpg_bytes})
             qc.close()

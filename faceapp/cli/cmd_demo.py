@@ -2,10 +2,14 @@
 
 1. record a random-motion dataset on the simulated head (virtual clock: the 0.25 s settles cost no
    wall time) into ``OUT/dataset``;
-2. extract ``dlib68`` features from the rendered pixels (a real face detector on real images);
+2. extract ``dlib68`` features from the rendered pixels (a real face detector on real images): on
+   one worker process beside the recording as its chunks close, then the rest on ``--jobs``
+   processes (:func:`faceapp.features.extraction.follow_recording`);
 3. analyse the actuator x AU correlations into ``OUT/report``;
-4. evaluate the paper's four configurations, the baseline and ours into ``OUT/report``, and print the
-   table beside the paper's figures.
+4. evaluate the paper's four configurations, the baseline and ours into ``OUT/report`` on ``--jobs``
+   processes or the Dask cluster at ``--scheduler``, and print the table beside the paper's figures.
+
+Each step prints its time when it ends, and the summary line repeats them.
 
 The steps are the ``record``, ``extract``, ``analyze`` and ``evaluate`` commands run one after the
 other, so the demo shows exactly what a user does with a real head.  A demo folder that already
@@ -28,10 +32,8 @@ from faceapp.cli.common import load, print_json
 
 DEFAULT_OUT = "faceapp-demo"
 DEFAULT_RANDOM_FRAMES = 500
-"""Random poses of the demo recording, the paper's 500: 18,000 frames (about 1.5 GB of JPEGs).
-Measured on the two-core target machine: 2:41 in all (record 1:13, extract 1:11, analyse 2 s,
-evaluate 15 s) when it is otherwise idle, about 7 minutes while other heavy jobs run.
-``--random-frames 200`` takes about a third of that."""
+"""Random poses of the demo recording, the paper's 500: 18,000 frames, about 390 MB in all with the
+default frame storage (docs/PERFORMANCE.md has the timings on the two-core machine)."""
 HEAD = "simulated"
 EXTRACTOR = "dlib68"
 MARKER = "faceapp-demo.json"
@@ -44,12 +46,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "the paper's RMSE table beside ours.")
     p.add_argument("--out", metavar="DIR", default=DEFAULT_OUT, help=f"demo folder (default ./{DEFAULT_OUT})")
     p.add_argument("--random-frames", type=int, default=DEFAULT_RANDOM_FRAMES, metavar="N",
-                   help=f"random poses to record (default {DEFAULT_RANDOM_FRAMES}, as the paper; about 1.5 GB "
-                        "of frames; fewer is quicker)")
+                   help=f"random poses to record (default {DEFAULT_RANDOM_FRAMES}, as the paper; about 390 MB "
+                        "in all; fewer is quicker)")
     p.add_argument("--seed", type=int, default=0, help="seed of the poses, the split and the models (0)")
     p.add_argument("--force", action="store_true",
                    help="run in an existing demo folder: reuse or resume its recording, rewrite the report")
     p.add_argument("--json", action="store_true", help="print the evaluation as JSON on stdout at the end")
+    cmd_learn.add_parallel_options(p)
     p.set_defaults(func=run)
 
 
@@ -64,6 +67,42 @@ def _check_folder(out: Path, force: bool) -> None:
 
 def _stage(n: int, text: str) -> None:
     print(f"\n[{n}/4] {text}", file=sys.stderr, flush=True)
+
+
+def _stage_done(n: int, name: str, seconds: float) -> None:
+    print(f"[{n}/4] {name} took {format_duration(seconds)}", file=sys.stderr, flush=True)
+
+
+class _Follower:
+    """Extraction beside the recording (:func:`faceapp.features.extraction.follow_recording`, one
+    worker process): ``with follower: record``.  Leaving waits for the chunks in hand; a failure
+    here only means the extract step does more."""
+
+    def __init__(self, dataset: Path):
+        import threading
+
+        self.dataset = dataset
+        self.rows = 0
+        self._recording = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="faceapp-demo-follow", daemon=True)
+
+    def _run(self) -> None:
+        from faceapp.features.extraction import follow_recording
+
+        try:
+            self.rows = follow_recording(self.dataset, EXTRACTOR, self._recording.is_set, jobs=1)
+        except Exception as exc:  # noqa: BLE001 - the extract step redoes whatever is missing
+            print(f"faceapp: note: extraction beside the recording stopped ({exc}); the extract step "
+                  "does the rest", file=sys.stderr)
+
+    def __enter__(self) -> "_Follower":
+        self._recording.set()
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._recording.clear()
+        self._thread.join()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -101,6 +140,7 @@ def _run(args: argparse.Namespace):
     if args.random_frames < MIN_HOLDS:
         raise UserError(f"--random-frames must be at least {MIN_HOLDS} to train and test nine actuators, "
                         f"got {args.random_frames}")
+    jobs = cmd_learn.parallel_jobs(args)
     reg = load()
     if HEAD not in reg.heads:
         raise UserError("the simulated head is not available (plugin faceapp_head_sim did not load); "
@@ -115,8 +155,9 @@ def _run(args: argparse.Namespace):
     (out / MARKER).write_text(json.dumps({"head": HEAD, "extractor": EXTRACTOR,
                                           "random_frames": args.random_frames, "seed": args.seed}, indent=2))
 
-    # 1. record (or reuse / resume)
+    # 1. record (or reuse / resume), with extraction following it on the core it leaves idle
     t = time.perf_counter()
+    follower = _Follower(dataset)
     if dataset.exists():
         ds = Dataset.open(dataset)
         # the recording's own rule: a resumed or reused dataset keeps the protocol it was recorded with
@@ -129,24 +170,32 @@ def _run(args: argparse.Namespace):
             _stage(1, f"recording: reusing the complete recording in {dataset}")
         else:
             _stage(1, f"recording: resuming {dataset}")
-            code = cli_main(["record", "--out", str(dataset), "--resume"])
+            with follower:
+                code = cli_main(["record", "--out", str(dataset), "--resume"])
             if code:
                 return code
     else:
-        _stage(1, f"recording {args.random_frames} random poses on the simulated head into {dataset}")
-        code = cli_main(["record", "--head", HEAD, "--out", str(dataset), "--random-frames",
-                         str(args.random_frames), "--seed", str(args.seed)])
+        _stage(1, f"recording {args.random_frames} random poses on the simulated head into {dataset} "
+                  f"(extracting {EXTRACTOR} features beside it)")
+        with follower:
+            code = cli_main(["record", "--head", HEAD, "--out", str(dataset), "--random-frames",
+                             str(args.random_frames), "--seed", str(args.seed)])
         if code:
             return code
     timings["record"] = time.perf_counter() - t
+    _stage_done(1, "record", timings["record"])
+    if follower.rows:
+        print(f"[1/4] {follower.rows} rows of features/{EXTRACTOR}.csv were extracted during the recording",
+              file=sys.stderr, flush=True)
 
     # 2. extract (resumes; a no-op when complete)
     t = time.perf_counter()
-    _stage(2, f"extracting {EXTRACTOR} features from the rendered frames")
-    code = cli_main(["extract", str(dataset), "--extractor", EXTRACTOR])
+    _stage(2, f"extracting {EXTRACTOR} features from the rendered frames on {jobs} process(es)")
+    code = cli_main(["extract", str(dataset), "--extractor", EXTRACTOR, "--jobs", str(jobs)])
     if code:
         return code
     timings["extract"] = time.perf_counter() - t
+    _stage_done(2, "extract", timings["extract"])
 
     # 3. analyze
     t = time.perf_counter()
@@ -155,11 +204,15 @@ def _run(args: argparse.Namespace):
     if code:
         return code
     timings["analyze"] = time.perf_counter() - t
+    _stage_done(3, "analyze", timings["analyze"])
 
     # 4. evaluate
     t = time.perf_counter()
-    _stage(4, "the paper's configurations, the baseline and ours")
+    where = f"on the Dask cluster at {args.scheduler}" if args.scheduler else f"on {jobs} process(es)"
+    _stage(4, f"the paper's configurations, the baseline and ours, {where}")
     ev, paths = cmd_learn.evaluate_with_progress(str(dataset), str(report), extractor=EXTRACTOR, seed=args.seed,
-                                                 analysis_png="correlation.png")
+                                                 analysis_png="correlation.png", jobs=jobs,
+                                                 scheduler=args.scheduler)
     timings["evaluate"] = time.perf_counter() - t
+    _stage_done(4, "evaluate", timings["evaluate"])
     return ev, paths, timings, time.perf_counter() - t0

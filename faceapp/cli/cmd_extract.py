@@ -8,7 +8,7 @@ import sys
 from faceapp.cli.common import ProgressLine, load, print_json
 from faceapp.data.dataset import Dataset
 from faceapp.data.featurecolumns import GROUP_LABELS
-from faceapp.features.extraction import extract_dataset
+from faceapp.features.extraction import default_jobs, extract_dataset
 from faceapp.features.inputs import extract_file
 
 DEFAULT_EXTRACTOR = "dlib68"
@@ -18,13 +18,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "extract", help="extract features for every frame of a dataset (resumable)",
         description="Write DIR/features/NAME.csv (OpenFace 2.x columns), one row per samples.csv row. "
+                    "The dataset is cut into chunks of about 1000 rows at hold boundaries, extracted "
+                    "on --jobs processes; tracking restarts at every chunk, at the same rows whatever "
+                    "--jobs is, so the file is byte-identical for every N. "
                     "Run it again after an interruption: it continues after the last written row "
-                    "(rows already written are kept as they are; tracking and the neutral-face AU "
-                    "baseline restart at the resume point, so later rows can differ from an "
-                    "uninterrupted run by a few pixels and the AU estimates noticeably; move the "
-                    "features file away and run again for bit-identical results). "
+                    "(rows already written are kept; the chunk it stopped in is replayed from its "
+                    "start, so the result is the same as one uninterrupted run). "
                     "dlib68's AU intensities are an estimate from landmark geometry.")
     p.add_argument("dataset", metavar="DIR", help="a dataset folder (from `faceapp record`)")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help=f"worker processes (default: the number of cores, here {default_jobs()}); the "
+                        "feature file is byte-identical for every N")
     _add_common_options(p)
     p.set_defaults(func=run_extract)
 
@@ -53,7 +57,8 @@ def run_extract(args: argparse.Namespace) -> int:
     Dataset.open(args.dataset)  # a wrong folder is reported before the plugins are loaded
     reg = load()
     try:
-        result = extract_dataset(args.dataset, args.extractor, reg=reg, progress=not args.quiet)
+        result = extract_dataset(args.dataset, args.extractor, reg=reg, progress=not args.quiet,
+                                 jobs=args.jobs if args.jobs is not None else default_jobs())
     except KeyboardInterrupt:
         print(f"faceapp: interrupted; run `faceapp extract {args.dataset} --extractor {args.extractor}` "
               "again to continue", file=sys.stderr)
@@ -74,7 +79,8 @@ def run_extract(args: argparse.Namespace) -> int:
     resumed = f", continuing after row {result.rows_before}" if result.rows_before else ""
     print(f"{result.features}: wrote {result.written} rows ({result.faces} with a face){resumed}; "
           f"{result.rows_before + result.written}/{result.rows} rows done, "
-          f"{1000 * result.seconds / result.written:.1f} ms/frame")
+          f"{result.seconds:.1f} s on {result.jobs} process{'es' if result.jobs != 1 else ''}, "
+          f"{1000 * result.seconds / result.written:.2f} ms/frame")
     return 0
 
 

@@ -8,6 +8,10 @@ from typing import Any
 
 from faceapp.cli.common import ProgressLine, load, print_json
 
+MIRROR_FEATURES = "distances"
+MIRROR_MODEL = "ridge"
+"""`faceapp train`'s defaults: good for mirroring a human face (issue 13's measures, README)."""
+
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -16,10 +20,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "random holds of a dataset (split by hold), report its test RMSE, and "
                                    "save the fitted pipeline with its metadata as one safe model file.")
     p.add_argument("dataset", metavar="DIR", help="dataset folder (from `faceapp record`)")
-    p.add_argument("--features", required=True, metavar="KIND",
-                   help="feature kind (see `faceapp plugins`): aus, landmarks, distances, appearance, ...")
-    p.add_argument("--model", required=True, metavar="NAME",
-                   help="regressor (see `faceapp plugins`): linear, ridge, svr, mlp, gp, mean, ...")
+    p.add_argument("--features", default=MIRROR_FEATURES, metavar="KIND",
+                   help="feature kind (see `faceapp plugins`): aus, landmarks, distances, appearance, ... "
+                        f"(default {MIRROR_FEATURES}: it transfers to a human face, so the model can mirror one; "
+                        "appearance describes the head's own face and does not)")
+    p.add_argument("--model", default=MIRROR_MODEL, metavar="NAME",
+                   help="regressor (see `faceapp plugins`): linear, ridge, svr, mlp, gp, mean, ... "
+                        f"(default {MIRROR_MODEL})")
     p.add_argument("--pca", type=int, metavar="N", help="reduce the features to N PCA dimensions first")
     p.add_argument("--out", required=True, metavar="MODEL", help="model file to write (e.g. model.faceapp)")
     _common_options(p)
@@ -36,6 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("dataset", metavar="DIR", help="dataset folder with extracted features")
     p.add_argument("--out", metavar="DIR", help="report folder (default: DIR/evaluation)")
     _common_options(p)
+    add_parallel_options(p)
     p.set_defaults(func=run_evaluate)
 
     p = sub.add_parser("analyze", help="actuator x AU correlations: what the head can and cannot express",
@@ -63,12 +71,35 @@ def _common_options(p: argparse.ArgumentParser, split: bool = True) -> None:
     p.add_argument("--json", action="store_true", help="print the results as JSON")
 
 
+def add_parallel_options(p: argparse.ArgumentParser) -> None:
+    """--jobs and --scheduler: where the fits run (also `faceapp demo`'s)."""
+    from faceapp.util.cores import default_jobs
+
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help=f"processes for the fits: the configurations and the PCA sweep, then each grid "
+                        f"search's candidates (default: the number of cores, here {default_jobs()})")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the fits on a Dask cluster instead: the scheduler's address "
+                        "(tcp://host:8786) or its scheduler file (.json); needs faceapp[cluster]")
+
+
+def parallel_jobs(args: argparse.Namespace) -> int:
+    from faceapp.util.cores import default_jobs
+    from faceapp.util.errors import UserError
+
+    jobs = args.jobs if args.jobs is not None else default_jobs()
+    if jobs < 1:
+        raise UserError(f"--jobs must be at least 1, got {jobs}")
+    return jobs
+
+
 # -- evaluate ----------------------------------------------------------------------------------------------
 
 def run_evaluate(args: argparse.Namespace) -> int:
     load()
     ev, paths = evaluate_with_progress(args.dataset, args.out, extractor=args.extractor, seed=args.seed,
-                                       test_fraction=args.test_fraction)
+                                       test_fraction=args.test_fraction, jobs=parallel_jobs(args),
+                                       scheduler=args.scheduler)
     if args.json:
         print_json(ev.to_dict() | {"report": {k: str(v) for k, v in paths.items()}})
         return 0
@@ -77,7 +108,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
 
 
 def evaluate_with_progress(dataset: str, out: str | None, extractor: str | None = None, seed: int = 0,
-                           test_fraction: float = 0.2, analysis_png: str | None = None
+                           test_fraction: float = 0.2, analysis_png: str | None = None,
+                           jobs: int | None = None, scheduler: str | None = None
                            ) -> tuple[Any, dict[str, Path]]:
     """:func:`faceapp.learn.jobs.evaluate_to_folder` with a progress line on stderr (also what
     ``faceapp demo`` runs); ``(Evaluation, report paths)``."""
@@ -87,7 +119,8 @@ def evaluate_with_progress(dataset: str, out: str | None, extractor: str | None 
     progress = ProgressLine("evaluating", unit="fits", interval=0.0)
     try:
         result = evaluate_to_folder(dataset, out, extractor=extractor, seed=seed, test_fraction=test_fraction,
-                                    analysis_png=analysis_png, on_progress=progress)
+                                    analysis_png=analysis_png, on_progress=progress, jobs=jobs,
+                                    scheduler=scheduler)
     except BaseException:
         progress.close()
         raise
@@ -146,5 +179,8 @@ def run_train(args: argparse.Namespace) -> int:
     for a, v in meta["test_rmse"].items():
         print(f"  {a:<20} test RMSE {v:7.2f}   (mean baseline {meta['baseline_rmse'][a]:.2f})")
     print(f"  {'mean':<20} test RMSE {meta['test_mean_rmse']:7.2f}")
+    if not meta.get("transfers", True):
+        print(f"note: {args.features} features describe this head's own face: the model cannot mirror a human "
+              "face (`faceapp mirror` refuses it); train with --features distances for that")
     print(f"saved {out}")
     return 0

@@ -5,7 +5,8 @@ Layout::
     D/dataset.json          format 1: status, counts, head description, protocol + params, seed,
                             camera, transport, frames format, app version, recording sessions
     D/samples.csv           step,kind,index,time,<one column per actuator, channel order>,frame
-    D/frames/000000.jpg     one image per samples.csv row (JPEG quality 95 by default, or PNG)
+    D/frames/000000.jpg     one image per samples.csv row (JPEG, quality per kind of step, or PNG;
+                            interpolation frames as quarter-size previews by default)
     D/features/<name>.csv   one row per samples.csv row, same order, OpenFace 2.x columns
 
 ``samples.csv`` is append-only; every row is written whole after its frame file is on disk, so a
@@ -34,9 +35,10 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from faceapp.util.errors import HeadFileError, UserError
-from faceapp.hardware.head import Head, head_from_dict
+from faceapp.util.errors import FileProblemsError, HeadFileError, UserError
+from faceapp.hardware.head import Head, head_from_dict, is_int
 from faceapp.util.files import atomic_write, json_default
+from faceapp.util.untrusted import number_problems, parse_json, read_regular, read_regular_text
 
 FORMAT = 1
 META_FILE = "dataset.json"
@@ -47,6 +49,14 @@ STATUSES = ("recording", "complete", "aborted")
 FIXED_COLUMNS = ("step", "kind", "index", "time")
 KINDS = ("neutral", "interp", "random")
 HOLD_KINDS = ("neutral", "random")
+MAX_META_BYTES = 16 << 20
+"""``dataset.json`` is a few tens of KB (the head, the protocol, one entry per session); 16 MiB is refused."""
+MAX_SAMPLES_BYTES = 1 << 30
+"""``samples.csv`` of the largest schedule (1,000,000 rows) is about 100 MB; 1 GiB is refused."""
+MAX_STEP = 2 ** 62
+"""Step and index numbers are below this (the largest schedule has 200,000 steps)."""
+META_OBJECTS = ("protocol", "camera", "transport", "frames", "counts", "planned", "app")
+"""Fields of ``dataset.json`` that, when present, are JSON objects (readers call ``.get`` on them)."""
 
 
 @dataclass(frozen=True)
@@ -174,7 +184,7 @@ class Dataset:
     def samples(self) -> Samples:
         """All complete rows of ``samples.csv`` (a half-written last line is skipped)."""
         if self._samples is None:
-            self._samples = read_samples(self.samples_path, self.actuator_names)
+            self._samples = read_samples(self.samples_path, self.actuator_names, self.head)
         return self._samples
 
     def holds(self, kinds: Sequence[str] = HOLD_KINDS) -> list[Hold]:
@@ -200,41 +210,87 @@ class Dataset:
 # -- reading ----------------------------------------------------------------------------------------
 
 def read_meta(folder: Path) -> dict[str, Any]:
-    """``dataset.json`` parsed and checked for the fields every reader relies on."""
+    """``dataset.json`` parsed and checked like a head file: every field a reader or a resume relies
+    on has the right type, every number is finite, the stored head is valid; all problems are
+    reported at once with their field paths (:class:`FileProblemsError`).  Only a regular file of at
+    most :data:`MAX_META_BYTES` is read, nested at most :data:`~faceapp.util.untrusted.MAX_DEPTH` deep."""
     f = folder / META_FILE
-    if not f.exists():
-        raise UserError(f"{folder} is not a dataset: {META_FILE} is missing")
     try:
-        meta = json.loads(f.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UserError(f"cannot read {f}: {exc}") from None
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{f} is not valid JSON: {exc}") from None
+        raw = read_regular(f, MAX_META_BYTES, META_FILE)
+    except FileNotFoundError:
+        raise UserError(f"{folder} is not a dataset: {META_FILE} is missing") from None
+    meta = parse_json(raw, str(f))
     if not isinstance(meta, dict):
         raise UserError(f"{f}: expected a JSON object")
     fmt = meta.get("format")
     if fmt != FORMAT:
         raise UserError(f"{f}: format {fmt!r} is not supported (this faceapp reads format {FORMAT})")
-    if meta.get("status") not in STATUSES:
-        raise UserError(f"{f}: status must be one of {', '.join(STATUSES)}, got {meta.get('status')!r}")
-    if not isinstance(meta.get("head"), dict):
-        raise UserError(f"{f}: the head description ('head') is missing")
+    problems = meta_problems(meta)
+    if problems:
+        raise FileProblemsError(str(f), problems)
     return meta
+
+
+def meta_problems(meta: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """``(field_path, message)`` for every field of a ``dataset.json`` that a reader cannot use.
+
+    Why each: a hand-edited ``"camera": "sim"`` or ``"protocol": [1]`` would otherwise surface as an
+    AttributeError deep in a resume; the protocol's values themselves (``random_frames: 1e9``) are
+    checked by :meth:`faceapp.data.record.settings.RecordSettings.from_meta` against the declared
+    ranges and the schedule's size limits."""
+    problems: list[tuple[str, str]] = []
+    if meta.get("status") not in STATUSES:
+        problems.append(("status", f"must be one of {', '.join(STATUSES)}, got {meta.get('status')!r}"))
+    head = meta.get("head")
+    if not isinstance(head, dict):
+        problems.append(("head", "the head description is missing (expected an object)"))
+    else:
+        try:
+            head_from_dict(head, source=META_FILE)
+        except HeadFileError as exc:
+            problems += [(f"head.{where}" if where else "head", msg) for where, msg in exc.problems]
+    for key in META_OBJECTS:
+        if key in meta and not isinstance(meta[key], dict):
+            problems.append((key, f"must be an object, got {_short(meta[key])}"))
+    if "seed" in meta and not (is_int(meta["seed"]) and meta["seed"] >= 0):
+        problems.append(("seed", f"must be an integer >= 0, got {_short(meta['seed'])}"))
+    sessions = meta.get("sessions", [])
+    if not isinstance(sessions, list) or not all(isinstance(x, dict) for x in sessions):
+        problems.append(("sessions", "must be a list of objects"))
+    camera = meta.get("camera")
+    if isinstance(camera, dict) and "spec" in camera and not isinstance(camera["spec"], (str, int)):
+        problems.append(("camera.spec", f"must be a camera spec (text), got {_short(camera['spec'])}"))
+    for key in ("created", "updated", "ground_truth"):
+        if key in meta and not isinstance(meta[key], str):
+            problems.append((key, f"must be text, got {_short(meta[key])}"))
+    reported = {where for where, _ in problems}
+    problems += [(w, m) for w, m in number_problems(meta) if w not in reported and not w.startswith("head.")]
+    return problems
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def samples_header(names: Sequence[str]) -> list[str]:
     return [*FIXED_COLUMNS, *names, "frame"]
 
 
-def read_samples(path: Path, names: Sequence[str]) -> Samples:
-    """Parse ``samples.csv``; every problem names the file and line."""
+def read_samples(path: Path, names: Sequence[str], head: Head | None = None) -> Samples:
+    """Parse ``samples.csv``; every problem names the file and line, and nothing is skipped silently.
+
+    Checked on every row, because a hand-edited or damaged file would otherwise reach the learners
+    as NaN, 1e308 or an OverflowError: ``step`` and ``index`` are whole numbers in
+    ``0..``:data:`MAX_STEP`, ``time`` and the commanded values are finite, each value lies within its
+    actuator's [min, max] when ``head`` is given (the recorder clamps every command), frame names
+    are plain file names, and the rows of one step (a hold's frames) have the same kind and values.
+    Only a regular file of at most :data:`MAX_SAMPLES_BYTES` is read."""
     names = tuple(names)
-    if not path.exists():
-        raise UserError(f"{path} is missing")
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UserError(f"cannot read {path}: {exc}") from None
+        text = read_regular_text(path, MAX_SAMPLES_BYTES, SAMPLES_FILE)
+    except FileNotFoundError:
+        raise UserError(f"{path} is missing") from None
     if text and not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]  # half-written last row of an interrupted recording
     lines = text.splitlines()
@@ -257,18 +313,75 @@ def read_samples(path: Path, names: Sequence[str]) -> Samples:
         if len(row) != len(want):
             raise UserError(f"{path}, line {line}: expected {len(want)} columns, found {len(row)}")
         try:
-            step[i] = int(row[0])
-            index[i] = int(row[2])
-            time[i] = float(row[3])
-            values[i] = [float(v) for v in row[4:4 + na]]
+            step[i] = _whole(row[0], "step")
+            index[i] = _whole(row[2], "index")
+            time[i] = _finite(row[3], "time")
+            values[i] = [_finite(v, name) for v, name in zip(row[4:4 + na], names)]
         except ValueError as exc:
             raise UserError(f"{path}, line {line}: {exc}") from None
         if row[1] not in KINDS:
             raise UserError(f"{path}, line {line}: kind must be one of {', '.join(KINDS)}, got {row[1]!r}")
+        if not _plain_file_name(row[-1]):
+            raise UserError(f"{path}, line {line}: frame {row[-1]!r} is not a file name in {FRAMES_DIR}/")
         kind.append(row[1])
         frame.append(row[-1])
-    return Samples(names=names, step=step, kind=np.array(kind, dtype="<U7"), index=index, time=time,
+    kinds = np.array(kind, dtype="<U7")
+    if head is not None and n:
+        _check_limits(path, values, head)
+    _check_holds(path, step, kinds, values)
+    return Samples(names=names, step=step, kind=kinds, index=index, time=time,
                    values=values, frame=np.array(frame, dtype=object))
+
+
+def _whole(text: str, what: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise ValueError(f"{what} {text.strip()[:40]!r} is not a whole number") from None
+    if not 0 <= v < MAX_STEP:
+        raise ValueError(f"{what} {text.strip()[:40]} is outside 0..{MAX_STEP - 1}")
+    return v
+
+
+def _finite(text: str, what: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"{what} {text.strip()[:40]!r} is not a number") from None
+    if not np.isfinite(v):
+        raise ValueError(f"{what} is {text.strip()!r}, not a finite number")
+    return v
+
+
+def _plain_file_name(name: str) -> bool:
+    """A name inside ``frames/``: no folder part, no ``..``, no NUL (a tampered row cannot point a
+    reader at another file)."""
+    return bool(name) and name not in (".", "..") and "/" not in name and "\\" not in name and "\0" not in name
+
+
+def _check_limits(path: Path, values: np.ndarray, head: Head) -> None:
+    lo, hi = head.mins, head.maxs
+    tol = 1e-9 * np.maximum(hi - lo, 1.0)
+    bad = (values < lo - tol) | (values > hi + tol)
+    if bad.any():
+        r, c = (int(x[0]) for x in np.nonzero(bad))
+        a = head.actuators[c]
+        raise UserError(f"{path}, line {r + 2}: {a.name} = {values[r, c]:g} is outside its limits "
+                        f"[{a.min:g}, {a.max:g}]; the recorder never commands that, so the file was edited "
+                        "or damaged")
+
+
+def _check_holds(path: Path, step: np.ndarray, kind: np.ndarray, values: np.ndarray) -> None:
+    """The frames of one step share its kind and commanded values (a hold is one pose)."""
+    if len(step) < 2:
+        return
+    same_step = step[1:] == step[:-1]
+    differs = (kind[1:] != kind[:-1]) | (values[1:] != values[:-1]).any(axis=1)
+    bad = np.flatnonzero(same_step & differs)
+    if bad.size:
+        r = int(bad[0]) + 1
+        raise UserError(f"{path}, line {r + 2}: step {step[r]} has another kind or other commanded values "
+                        f"than the line before it; the frames of one step must show one pose")
 
 
 # -- writing ----------------------------------------------------------------------------------------

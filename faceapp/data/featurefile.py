@@ -45,6 +45,13 @@ import numpy as np
 from faceapp.data.featurecolumns import COLUMNS, FRAME_COLUMNS, GROUP_LABELS, GROUPS, describe_columns
 from faceapp.data.observation import N_LANDMARKS, Observation
 from faceapp.util.errors import UserError
+from faceapp.util.untrusted import read_regular_text
+
+MAX_FEATURE_FILE_BYTES = 8 << 30
+"""The feature file of the largest dataset (1,000,000 rows) is about 6 GB; only regular files are read."""
+MAX_FEATURE_ABS = 1e6
+"""Largest magnitude of a pose, landmark or AU value on a row with a face: pixels of a 64-megapixel
+image, millimetres of a face metres away and AU intensities are all far below it."""
 
 _NAN_TOKEN = re.compile(r"^[-+]?(nan(\(.*\))?|1\.#(ind|qnan))$", re.IGNORECASE)
 
@@ -234,9 +241,9 @@ def read_features(path: str | Path, require: Sequence[str] = ()) -> FeatureTable
     if path.is_dir():
         raise UserError(f"{path} is a folder, not a feature file")
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UserError(f"cannot read {path}: {exc}") from None
+        text = read_regular_text(path, MAX_FEATURE_FILE_BYTES, "feature file", encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise UserError(f"feature file {path} does not exist") from None
     return parse_features(text, str(path), require=require)
 
 
@@ -271,7 +278,29 @@ def parse_features(text: str, source: str = "features", require: Sequence[str] =
             raise UserError(f"{source}: the {GROUP_LABELS[g]} columns are incomplete: missing "
                             f"{describe_columns(missing)}")
     table.require(*require)
+    _check_magnitudes(table, source)
     return table
+
+
+def _check_magnitudes(table: FeatureTable, source: str) -> None:
+    """Refuse a row with a face whose pose, landmark or AU value is infinite or beyond
+    :data:`MAX_FEATURE_ABS`: no camera measures that, and a learner fed 1e308 overflows to NaN or a
+    traceback.  NaN stays allowed: it means "not measured" (OpenFace writes it) and such frames are
+    left out of hold averages.  Rows without a face (``success = 0``) are not looked at."""
+    ok = table.success
+    if not ok.any():
+        return
+    for cols in GROUPS.values():
+        for c in cols:
+            v = table.data.get(c)
+            if v is None:
+                continue
+            bad = ok & (np.abs(v) > MAX_FEATURE_ABS)  # NaN compares False; inf is caught
+            if bad.any():
+                r = int(np.flatnonzero(bad)[0])
+                raise UserError(f"{source}, line {r + 2}, column {c}: {float(v[r]):g} is not a plausible measurement "
+                                f"(beyond +-{MAX_FEATURE_ABS:g}); the file is damaged or was edited: extract "
+                                "the features again")
 
 
 def _parse_body(body: list[str], ncol: int, columns: list[str], source: str) -> np.ndarray:

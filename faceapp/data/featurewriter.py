@@ -90,6 +90,15 @@ class FeatureAppender:
         self._fh.flush()
         self.rows += len(observations)
 
+    def append_text(self, text: str, rows: int) -> None:
+        """Append ``rows`` lines formatted elsewhere (:func:`format_rows` with ``start_frame`` =
+        :attr:`rows` + 1, e.g. by an extraction worker process)."""
+        if not rows:
+            return
+        self._fh.write(text)
+        self._fh.flush()
+        self.rows += rows
+
     def close(self) -> None:
         if not self._fh.closed:
             self._fh.flush()

@@ -49,14 +49,20 @@ SAMPLERS = ("uniform", "sobol")
 
 # The protocol's parameters, declared once: ScheduleParams' defaults and checks, the options of
 # `faceapp record` and a GUI form all come from these.
-RANDOM_FRAMES = Param("random_frames", int, 500, vmin=1, label="random poses", help="random poses")
+MAX_STEPS = 200_000
+"""Most schedule steps (commanded poses) in one dataset: 33 times the paper's 6,000, about 14 hours of
+0.25 s settles alone.  Checked on the parameters before any step is built (a step costs ~0.5 kB)."""
+MAX_FRAMES = 1_000_000
+"""Most frames in one dataset: 55 times the paper's 18,000 (about 80 GB of JPEG frames)."""
+
+RANDOM_FRAMES = Param("random_frames", int, 500, vmin=1, vmax=MAX_STEPS, label="random poses", help="random poses")
 NEUTRAL_RATIO = Param("neutral_ratio", float, 0.75, vmin=0, vmax=1, vmax_open=True, label="neutral ratio",
                       help="share of static holds that are neutral")
-INTERP_STEPS = Param("interp_steps", int, 4, vmin=0, unit="frames", label="interpolation steps",
+INTERP_STEPS = Param("interp_steps", int, 4, vmin=0, vmax=1000, unit="frames", label="interpolation steps",
                      help="interpolation frames between neutral and random, each way")
-HOLD_FRAMES = Param("hold_frames", int, 7, vmin=1, unit="frames", label="hold length",
+HOLD_FRAMES = Param("hold_frames", int, 7, vmin=1, vmax=1000, unit="frames", label="hold length",
                     help="frames filmed of every static hold")
-SEED = Param("seed", int, 0, vmin=0, label="seed", help="seed of the random poses")
+SEED = Param("seed", int, 0, vmin=0, vmax=2 ** 63 - 1, label="seed", help="seed of the random poses")
 SAMPLER = Param("sampler", str, "uniform", choices=SAMPLERS, label="sampler", flag="--sobol", switch="sobol",
                 help="draw random poses from a scrambled Sobol sequence (even coverage) instead of uniform")
 SCHEDULE_PARAMS: tuple[Param, ...] = (RANDOM_FRAMES, NEUTRAL_RATIO, INTERP_STEPS, HOLD_FRAMES, SEED, SAMPLER)
@@ -75,9 +81,16 @@ class ScheduleParams:
     integer: bool | None = None  # None: per actuator, whole numbers if its limits are whole (not an operator setting)
 
     def check(self) -> "ScheduleParams":
-        """Raise :class:`UserError` naming the first bad parameter (by its label, as declared)."""
+        """Raise :class:`UserError` naming the first bad parameter (by its label, as declared), or
+        saying that the schedule would be larger than :data:`MAX_STEPS` / :data:`MAX_FRAMES`."""
         for p in SCHEDULE_PARAMS:
             p.check(getattr(self, p.name))
+        steps, frames = planned_size(self)
+        if steps > MAX_STEPS or frames > MAX_FRAMES:
+            raise UserError(f"these parameters make a recording of {_count(steps)} steps and {_count(frames)} frames; "
+                            f"one dataset holds at most {MAX_STEPS:,} steps and {MAX_FRAMES:,} frames (the paper's "
+                            "protocol is 6,000 steps, 18,000 frames): record fewer random poses, a lower "
+                            "neutral ratio or shorter holds, or several datasets")
         return self
 
     def to_dict(self) -> dict[str, Any]:
@@ -141,6 +154,22 @@ class Schedule:
         starts = [s.row for s in self.steps]
         pos = int(np.searchsorted(starts, row, side="right")) - 1
         return pos, row - self.steps[pos].row
+
+
+def planned_size(params: ScheduleParams) -> tuple[float, float]:
+    """``(steps, frames)`` of the schedule ``params`` make, by arithmetic (nothing is built), so an
+    absurd request is refused before it allocates anything.  Floats: a neutral ratio close to 1 can
+    ask for more holds than any integer type should be trusted with."""
+    n = params.random_frames
+    q = params.neutral_ratio / (1.0 - params.neutral_ratio)
+    neutral_holds = math.floor(q * n + 0.5 + 1e-9) if q * n < 1e18 else q * n  # what neutral_counts sums to
+    steps = float(neutral_holds + n + 2 * n * params.interp_steps)
+    frames = float((neutral_holds + n) * params.hold_frames + 2 * n * params.interp_steps)
+    return steps, frames
+
+
+def _count(x: float) -> str:
+    return f"{int(x):,}" if x < 1e15 else f"{x:.3g}"
 
 
 def integer_mask(head: Head, integer: bool | None = None) -> np.ndarray:

@@ -32,6 +32,7 @@ from faceapp.hardware.camera import Frame
 from faceapp.plugins import Registries, registries
 from faceapp.util.errors import UserError
 from faceapp.util.files import check_out_file
+from faceapp.util.images import check_image_size, read_image
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm"}
 
@@ -147,7 +148,7 @@ def _extract_media(ex: Any, src: Path, name: str, on_progress: OnProgress | None
 
 
 def _extract_image(ex: Any, path: Path, index: int) -> Observation:
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    img = read_image(path, cv2.IMREAD_UNCHANGED)  # refused above MAX_IMAGE_PIXELS, before decoding
     if img is None:
         raise UserError(f"cannot read image {path} (not an image OpenCV can decode)")
     if img.dtype == np.uint16:
@@ -173,6 +174,12 @@ def _extract_video(ex: Any, path: Path, on_progress: OnProgress | None,
     if not cap.isOpened():
         cap.release()
         raise UserError(f"cannot open {path}: not an image, video or CSV file OpenCV can read")
+    try:
+        check_image_size(int(cap.get(cv2.CAP_PROP_FRAME_WIDTH) or 0), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT) or 0),
+                         f"a frame of video {path}")
+    except UserError:
+        cap.release()
+        raise
     total = max(int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0), 1)
     fps = cap.get(cv2.CAP_PROP_FPS) or 0.0
     obs: list[Observation] = []

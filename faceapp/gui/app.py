@@ -113,8 +113,13 @@ def application():
 
 def run(reg: Registries, head_name: str | None = None, head_file: str | None = None,
         screenshot: str | Path | None = None, timeout: float = SCREENSHOT_TIMEOUT_S,
-        camera: str | None = None, extractor: str | None = None) -> int:
+        camera: str | None = None, extractor: str | None = None, page: str = "control",
+        dataset: str | None = None, model: str | None = None, size: tuple[int, int] | None = None) -> int:
     """Show the window until it is closed (or, with ``screenshot``, until the picture is saved).
+
+    ``page`` opens that page (``control``, ``record``, ``train``, ``mirror``, ``emotions``; see
+    :mod:`faceapp.gui.screenshots` for what each shows in a screenshot), ``dataset`` / ``model``
+    are handed to it; ``size`` (width, height) resizes the window.
 
     ``camera`` (a ``--camera`` spec) and ``extractor`` replace the remembered choices.  A
     screenshot starts from blank settings, so the picture does not depend on who took it."""
@@ -151,10 +156,19 @@ def run(reg: Registries, head_name: str | None = None, head_file: str | None = N
         window.camera.set_choice(dataclasses.replace(choice, extractor=extractor or choice.extractor))
     if note:
         window.note("warning", note)
+    from faceapp.gui.screenshots import open_page
+
+    if size is not None:
+        window.resize(*size)
+    open_page(window, page, dataset=dataset, model=model, screenshot=screenshot is not None)
     window.show()
     if screenshot is None:
         app.exec()
         return 0
+    if page != "control":
+        from faceapp.gui.screenshots import page_screenshot
+
+        return page_screenshot(app, window, page, screenshot, timeout)
     return _screenshot(app, window, screenshot, timeout)
 
 

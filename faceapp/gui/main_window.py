@@ -23,6 +23,7 @@ from faceapp.gui.actuator_panel import ActuatorPanel
 from faceapp.gui.camera_panel import CameraChoice, CameraPanel
 from faceapp.gui.connection_panel import ConnectionPanel, HeadPicker
 from faceapp.gui.messages import MessagesPanel
+from faceapp.gui.pages import Pages
 from faceapp.gui.pose_panel import PosePanel
 from faceapp.gui.session import Session
 
@@ -58,7 +59,9 @@ class MainWindow(QMainWindow):
         bar.addSeparator()
         bar.addWidget(self.connection)
         self.addToolBar(Qt.ToolBarArea.TopToolBarArea, bar)
-        self.setCentralWidget(self.camera)
+        self.pages = Pages(self, self.camera)   # control (the camera and the docks), record, train, ...
+        self.setCentralWidget(self.pages.stack)
+        self.addToolBar(Qt.ToolBarArea.LeftToolBarArea, self.pages.sidebar)
         self.actuator_dock = self._dock("Actuators", "dock_actuators", self.actuators,
                                         Qt.DockWidgetArea.RightDockWidgetArea)
         self.pose_dock = self._dock("Poses", "dock_poses", self.poses, Qt.DockWidgetArea.RightDockWidgetArea)
@@ -79,7 +82,7 @@ class MainWindow(QMainWindow):
         link.failed.connect(lambda m: self.note("error", m))
         self.escape_shortcut = QShortcut(QKeySequence(Qt.Key.Key_Escape), self)
         self.escape_shortcut.setContext(Qt.ShortcutContext.WindowShortcut)
-        self.escape_shortcut.activated.connect(self.session.escape)
+        self.escape_shortcut.activated.connect(self._escape)
 
         # -- remembered state ----------------------------------------------------------------
         if self.settings.problem:
@@ -296,8 +299,15 @@ class MainWindow(QMainWindow):
             return
         self._closed = True
         self.actuators.random_walk.stop()
+        self.pages.shutdown()
         self.camera.shutdown()
         self.session.shutdown()
+
+    def _escape(self) -> None:
+        """Esc: the current page stops what it runs (a recording aborts and eases to neutral), and
+        the Control page's head goes to neutral."""
+        self.pages.escape()
+        self.session.escape()
 
     def worker_threads(self) -> list:
         """The worker threads of this window that are alive (for tests and the close check)."""

@@ -12,6 +12,27 @@ from typing import Any, Callable
 import numpy as np
 
 from faceapp.util.clock import Clock, RealClock
+from faceapp.util.errors import UserError
+
+MAX_WEBCAM_INDEX = 99
+"""Webcam indices are 0..99: OpenCV reads a number from 100 up as a backend code plus an index
+(``200`` is V4L2's device 0), so a larger number would open some other device than the one named."""
+
+
+def webcam_index(spec: str) -> int | None:
+    """The webcam index a camera spec is (``"0"``, ``"12"``), or None if it is not a number.
+
+    Only ASCII digits count: ``"²"`` is a digit to :meth:`str.isdigit` but not to :func:`int`.
+    Raises :class:`UserError` for an index above :data:`MAX_WEBCAM_INDEX`, so no front end clamps
+    or reinterprets it silently."""
+    text = str(spec).strip()
+    if not (text.isascii() and text.isdigit()):
+        return None
+    index = int(text)
+    if index > MAX_WEBCAM_INDEX:
+        raise UserError(f"camera {text}: a webcam index is 0..{MAX_WEBCAM_INDEX} (OpenCV reads larger numbers "
+                        "as a backend code plus an index)")
+    return index
 
 
 @dataclass

@@ -8,19 +8,21 @@ neutral); applying a pose clamps every value to the actuator limits.  Files are 
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Mapping
 
 import numpy as np
 
 from faceapp.util.errors import UserError
-from faceapp.hardware.head import Head
+from faceapp.hardware.head import Head, is_number
 from faceapp.util.paths import data_dir
 from faceapp.util.files import atomic_write
+from faceapp.util.untrusted import parse_json, read_regular
 
 FORMAT = 1
 NEUTRAL = "neutral"
+MAX_POSE_FILE_BYTES = 16 << 20
+"""A pose library of thousands of poses is a few MB; a larger file is refused before it is read."""
 
 
 class PoseLibrary:
@@ -112,11 +114,9 @@ def read_pose_file(path: Path, head: Head, foreign: bool = False) -> dict[str, d
     """Poses of a file.  A ``foreign`` file (one being imported) must be for this head and name only
     its actuators; the head's own library tolerates actuators the head file no longer has."""
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        data = parse_json(read_regular(path, MAX_POSE_FILE_BYTES, "pose file"), f"pose file {path}")
     except FileNotFoundError:
         raise UserError(f"{path}: pose file not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UserError(f"{path}: not a readable pose file: {exc}") from None
     if not isinstance(data, dict) or not isinstance(data.get("poses"), dict):
         raise UserError(f"{path}: not a pose file (expected an object with 'poses')")
     if foreign and data.get("head") not in (None, head.name):
@@ -127,8 +127,9 @@ def read_pose_file(path: Path, head: Head, foreign: bool = False) -> dict[str, d
             raise UserError(f"{path}: poses.{name} must map actuator names to numbers")
         clean = {}
         for k, v in pose.items():
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
-                raise UserError(f"{path}: poses.{name}.{k} must be a finite number, got {v!r}")
+            if not is_number(v):  # finite, and an integer of at most 64 bits (float() cannot overflow)
+                shown = repr(v) if not isinstance(v, int) or abs(v) < 10 ** 30 else f"a {len(str(v))}-digit integer"
+                raise UserError(f"{path}: poses.{name}.{k} must be a finite number, got {shown}")
             if foreign and k not in head.names:
                 raise UserError(f"{path}: poses.{name}.{k}: head {head.name!r} has no actuator {k!r}")
             clean[str(k)] = float(v)

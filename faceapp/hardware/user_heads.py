@@ -22,7 +22,11 @@ from faceapp.util.paths import user_heads_dir
 
 
 def load_folder(folder: Path) -> list[Head | PluginFailure]:
-    """Every ``*.toml`` in ``folder`` (sorted by name) as a head, or as a failure naming the file."""
+    """Every ``*.toml`` in ``folder`` (sorted by name) as a head, or as a failure naming the file.
+
+    Only regular files are read, and each within the head-file limits (size, nesting, numbers;
+    see :func:`~faceapp.hardware.head.load_head_file`): one FIFO, folder or hostile file in the
+    folder is reported and skipped instead of hanging or breaking every command."""
     if not folder.is_dir():
         return []
     out: list[Head | PluginFailure] = []

@@ -43,8 +43,8 @@ import numpy as np
 from faceapp import __version__
 from faceapp.learn.correlation_stats import unmoved_au_columns
 from faceapp.learn.paper import PAPER_ACTUATORS, PAPER_MEAN_BASELINE, PAPER_RMSE
-from faceapp.learn.training import (APPEARANCE, PAPER_KINDS, TrainingData, choose_extractor, common_holds,
-                                    fit_model, load_training_data, open_dataset, predict, read_feature_table,
+from faceapp.learn.training import (APPEARANCE, PAPER_KINDS, TrainingData, build_model, choose_extractor,
+                                    common_holds, fit_model, load_training_data, open_dataset, predict, read_feature_table,
                                     rmse_per_actuator, split_by_hold)
 from faceapp.util.errors import UserError
 
@@ -218,12 +218,14 @@ Step = Callable[[str], None]
 
 
 def fit_configuration(cfg: Configuration, data: TrainingData, train: np.ndarray, test: np.ndarray,
-                      seed: int = 0, reg: Any = None, unmoved: Sequence[str] | None = None) -> ConfigResult:
+                      seed: int = 0, reg: Any = None, unmoved: Sequence[str] | None = None,
+                      n_jobs: int | None = None) -> ConfigResult:
     """Fit one configuration on the ``train`` rows of ``data`` and score it on the ``test`` rows.
 
     A configuration that drops the AUs no actuator moves leaves out ``unmoved`` (found on the
     training rows here when not given, so the test set never decides what the model sees).
-    The PCA size is capped at what the training rows and features allow."""
+    The PCA size is capped at what the training rows and features allow; ``n_jobs`` replaces a
+    grid search's own parallelism (:func:`faceapp.learn.training.fit_model`)."""
     excluded: list[str] = []
     if cfg.drop_uncorrelated_aus:
         if unmoved is None:
@@ -232,16 +234,37 @@ def fit_configuration(cfg: Configuration, data: TrainingData, train: np.ndarray,
         data = data.without_features(excluded)
     X, Y = data.X, data.Y
     pca = cfg.pca if cfg.pca is None else min(cfg.pca, len(train), X.shape[1])
-    fitted = fit_model(cfg.model, X[train], Y[train], pca=pca, seed=seed, reg=reg)
+    fitted = fit_model(cfg.model, X[train], Y[train], pca=pca, seed=seed, reg=reg, n_jobs=n_jobs)
     rmse = rmse_per_actuator(Y[test], predict(fitted.estimator, X[test]))
     return ConfigResult(cfg, rmse, fitted.fit_seconds, int(X.shape[1]), fitted.best_params, excluded)
 
 
+def _sweep_fit(X: np.ndarray, Y: np.ndarray, train: np.ndarray, test: np.ndarray, n: int, seed: int,
+               reg: Any = None) -> np.ndarray:
+    """One point of the PCA sweep: distances + PCA ``n`` + LR, test RMSE per actuator."""
+    fitted = fit_model("linear", X[train], Y[train], pca=n, seed=seed, reg=reg)
+    return rmse_per_actuator(Y[test], predict(fitted.estimator, X[test]))
+
+
+def _searches(cfg: Configuration, reg: Any = None) -> bool:
+    """Whether a configuration's model is a grid search (its candidate fits are the parallel work)."""
+    return "n_jobs" in build_model(cfg.model, pca=cfg.pca, reg=reg).get_params(deep=False)
+
+
 def evaluate_data(data: dict[str, TrainingData], seed: int = 0, test_fraction: float = 0.2,
                   configurations: Sequence[Configuration] = CONFIGURATIONS,
-                  sweep_dims: Sequence[int] = SWEEP_DIMS, step: Step | None = None, reg: Any = None
-                  ) -> Evaluation:
-    """Fit and score every configuration on one split by hold of already-loaded training data."""
+                  sweep_dims: Sequence[int] = SWEEP_DIMS, step: Step | None = None, reg: Any = None,
+                  jobs: int | None = None) -> Evaluation:
+    """Fit and score every configuration on one split by hold of already-loaded training data.
+
+    ``jobs=None`` fits one after the other in this process, a grid search with its regressor's own
+    ``n_jobs``; ``jobs=1`` the same with every grid search on one process too; ``jobs > 1`` runs the fits through joblib: first every configuration without a grid search and
+    every point of the PCA sweep, ``jobs`` at a time (worker processes, or the Dask cluster when
+    called inside :func:`faceapp.learn.parallel.cluster`); then each grid search with its candidate
+    fits ``jobs`` at a time.  The results do not depend on ``jobs`` (every fit is seeded, BLAS runs
+    on one thread).  Workers look regressors up in the installed plugins, so ``reg`` is used only
+    with ``jobs`` ``None`` or 1, when ``step`` is called before each fit; otherwise it is called as
+    each fit of the batch finishes, then before each grid search."""
     t0 = time.perf_counter()
     notes = [f"{c.label} left out: no {c.features} features" for c in configurations if c.features not in data]
     configurations = [c for c in configurations if c.features in data]
@@ -256,23 +279,27 @@ def evaluate_data(data: dict[str, TrainingData], seed: int = 0, test_fraction: f
     train, test = split_by_hold(first.holds, test_fraction, seed)
     Y = first.Y
     limit = len(train)
-    results: list[ConfigResult] = []
     unmoved: list[str] | None = None
     for cfg in configurations:
-        d = data[cfg.features]
-        if cfg.drop_uncorrelated_aus and unmoved is None:
+        if cfg.drop_uncorrelated_aus:
+            d = data[cfg.features]
             unmoved = unmoved_au_columns(Y[train], d.X[train], d.actuators, d.feature_names)
-        if step:
-            step(cfg.label)
-        results.append(fit_configuration(cfg, d, train, test, seed=seed, reg=reg, unmoved=unmoved))
+            break
     dims = [n for n in sweep_dims if n <= min(limit, data["distances"].X.shape[1])] if sweep_dims else []
     sweep = np.zeros((len(dims), Y.shape[1]))
-    for i, n in enumerate(dims):
-        if step:
-            step(f"PCA sweep: distances + PCA{n} + LR")
-        Xd = data["distances"].X
-        fitted = fit_model("linear", Xd[train], Y[train], pca=n, seed=seed, reg=reg)
-        sweep[i] = rmse_per_actuator(Y[test], predict(fitted.estimator, Xd[test]))
+    if jobs is None or jobs <= 1:
+        results: list[ConfigResult] = []
+        for cfg in configurations:
+            if step:
+                step(cfg.label)
+            results.append(fit_configuration(cfg, data[cfg.features], train, test, seed=seed, reg=reg,
+                                             unmoved=unmoved, n_jobs=None if jobs is None else 1))
+        for i, n in enumerate(dims):
+            if step:
+                step(f"PCA sweep: distances + PCA{n} + LR")
+            sweep[i] = _sweep_fit(data["distances"].X, Y, train, test, n, seed, reg=reg)
+    else:
+        results, sweep = _evaluate_parallel(configurations, dims, data, Y, train, test, seed, unmoved, jobs, step)
     head = first.head
     return Evaluation(
         dataset=first.source, head=head.name, extractor=first.extractor, actuators=list(first.actuators),
@@ -280,6 +307,40 @@ def evaluate_data(data: dict[str, TrainingData], seed: int = 0, test_fraction: f
         seed=seed, test_fraction=test_fraction,
         dropped_holds=max(dd.dropped_holds for dd in data.values()), results=results,
         sweep_dims=list(dims), sweep_rmse=sweep, seconds=time.perf_counter() - t0, notes=notes)
+
+
+def _evaluate_parallel(configurations: Sequence[Configuration], dims: Sequence[int], data: dict[str, TrainingData],
+                       Y: np.ndarray, train: np.ndarray, test: np.ndarray, seed: int, unmoved: list[str] | None,
+                       jobs: int, step: Step | None) -> tuple[list[ConfigResult], np.ndarray]:
+    from joblib import Parallel, delayed
+
+    from faceapp.learn.parallel import uses_cluster
+
+    n_jobs = -1 if uses_cluster() else jobs
+    search = [c for c in configurations if _searches(c)]
+    batch = [c for c in configurations if c not in search]
+    calls = [delayed(fit_configuration)(c, data[c.features], train, test, seed=seed, unmoved=unmoved, n_jobs=1)
+             for c in batch]
+    labels = [c.label for c in batch]
+    X = data["distances"].X if dims else None
+    calls += [delayed(_sweep_fit)(X, Y, train, test, n, seed) for n in dims]
+    labels += [f"PCA sweep: distances + PCA{n} + LR" for n in dims]
+    by_key: dict[str, ConfigResult] = {}
+    sweep = np.zeros((len(dims), Y.shape[1]))
+    out = Parallel(n_jobs=n_jobs, return_as="generator")(calls)
+    for i, res in enumerate(out):
+        if step:
+            step(labels[i])
+        if i < len(batch):
+            by_key[batch[i].key] = res
+        else:
+            sweep[i - len(batch)] = res
+    for c in search:
+        if step:
+            step(c.label)
+        by_key[c.key] = fit_configuration(c, data[c.features], train, test, seed=seed, unmoved=unmoved,
+                                          n_jobs=n_jobs)
+    return [by_key[c.key] for c in configurations], sweep
 
 
 def n_steps(configurations: Sequence[Configuration] = CONFIGURATIONS,
@@ -307,11 +368,13 @@ def load_data(path: str | Path, extractor: str | None = None) -> tuple[dict[str,
 
 
 def evaluate_dataset(path: str | Path, extractor: str | None = None, seed: int = 0,
-                     test_fraction: float = 0.2, step: Step | None = None, reg: Any = None) -> Evaluation:
-    """Load a dataset's features and evaluate every configuration (``seconds``: both together)."""
+                     test_fraction: float = 0.2, step: Step | None = None, reg: Any = None,
+                     jobs: int | None = None) -> Evaluation:
+    """Load a dataset's features and evaluate every configuration (``seconds``: both together);
+    ``jobs``: see :func:`evaluate_data`."""
     t0 = time.perf_counter()
     data, notes = load_data(path, extractor)
-    ev = evaluate_data(data, seed=seed, test_fraction=test_fraction, step=step, reg=reg)
+    ev = evaluate_data(data, seed=seed, test_fraction=test_fraction, step=step, reg=reg, jobs=jobs)
     ev.notes[:0] = notes
     ev.seconds = time.perf_counter() - t0
     return ev

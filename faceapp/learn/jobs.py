@@ -50,13 +50,19 @@ def analyze_to_folder(dataset: str | Path, out: str | Path | None = None, extrac
 def evaluate_to_folder(dataset: str | Path, out: str | Path | None = None, extractor: str | None = None,
                        seed: int = 0, test_fraction: float = 0.2, analysis_png: str | None = None,
                        on_progress: OnFit | None = None, stop: threading.Event | None = None,
-                       reg: Any = None) -> tuple[Evaluation, dict[str, Path]] | None:
+                       reg: Any = None, jobs: int | None = None, scheduler: str | None = None
+                       ) -> tuple[Evaluation, dict[str, Path]] | None:
     """Evaluate every configuration on a dataset and write the report to ``out`` (default
     ``DATASET/evaluation``): the evaluation and the report's files by role
     (:func:`faceapp.learn.report.write_report`); ``None`` when stopped.
 
     ``analysis_png`` names a correlation heatmap in the same folder for the report to show.
-    ``on_progress`` gets :func:`faceapp.learn.evaluation.n_steps` as its total."""
+    ``on_progress`` gets :func:`faceapp.learn.evaluation.n_steps` as its total.  ``jobs``: processes
+    for the fits (:func:`faceapp.learn.evaluation.evaluate_data`); ``scheduler``: the address of a
+    Dask scheduler to run them on instead (:func:`faceapp.learn.parallel.cluster`)."""
+    from faceapp.learn.parallel import cluster
+
+    training.check_seed(seed)  # before any data is read
     total = evaluation.n_steps()
     fits = [0]
 
@@ -68,8 +74,10 @@ def evaluate_to_folder(dataset: str | Path, out: str | Path | None = None, extra
 
     try:
         _check(stop)
-        ev = evaluation.evaluate_dataset(dataset, extractor, seed=seed, test_fraction=test_fraction, step=step,
-                                         reg=reg)
+        with cluster(scheduler) as client:
+            # on a cluster the fits always go through joblib, to every worker of the cluster
+            ev = evaluation.evaluate_dataset(dataset, extractor, seed=seed, test_fraction=test_fraction, step=step,
+                                             reg=reg, jobs=max(2, jobs or 0) if client is not None else jobs)
         _check(stop)
     except _Stopped:
         return None
@@ -89,6 +97,7 @@ def train_to_file(dataset: str | Path, features: str, model: str, out: str | Pat
     below 1.  With ``features="aus"`` the AUs no actuator moves on the training holds are left out,
     as in the paper, unless ``keep_all_aus`` (see :func:`faceapp.learn.training.train_model`)."""
     path = check_model_out(out, overwrite=overwrite)
+    training.check_seed(seed)
     reg = reg or registries()
     reg.regressors.get(model)  # unknown names fail here, listing the known ones
     if pca is not None and pca < 1:

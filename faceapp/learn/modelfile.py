@@ -28,7 +28,10 @@ comes from the type allow-list, not from the checksum.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
+import os
+import stat
 import zipfile
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -38,8 +41,9 @@ from typing import TYPE_CHECKING, Any, Mapping
 import numpy as np
 
 from faceapp import __version__
-from faceapp.util.errors import OutputExistsError, UserError
+from faceapp.util.errors import FileProblemsError, HeadFileError, OutputExistsError, UserError
 from faceapp.util.files import atomic_write, check_out_file
+from faceapp.util.untrusted import describe_bytes, parse_json
 
 if TYPE_CHECKING:
     from faceapp.features.kinds import FeatureKind
@@ -49,6 +53,12 @@ FORMAT = "faceapp-model"
 FORMAT_VERSION = 1
 MANIFEST = "faceapp-model.json"
 PIPELINE = "pipeline.skops"
+MAX_MANIFEST_BYTES = 16 << 20
+"""A manifest (metadata, 2,278 feature names, ranges) is well under 1 MB unpacked."""
+MAX_PIPELINE_BYTES = 128 << 20
+"""The fitted pipeline unpacked, and everything inside it unpacked: our largest (a Gaussian process
+on 2,278 distances) is under 10 MB.  Both are checked on the archive's directory before anything is
+unpacked, so a small file that would unpack to gigabytes (a zip bomb) is refused without the memory."""
 
 BASE_TYPES: tuple[str, ...] = ()
 """Types the core itself trusts on top of skops' defaults (which cover scikit-learn's estimators,
@@ -201,34 +211,33 @@ def check_model_out(path: str | Path, overwrite: bool = False) -> Path:
 
 
 def load_model(path: str | Path, reg: Registries | None = None) -> Model:
-    """Read a model file; a missing, foreign, tampered or unsafe file raises :class:`UserError`.
+    """Read a model file; a missing, foreign, tampered, oversized or unsafe file raises :class:`UserError`.
 
-    ``reg`` (by default the process-wide registries) supplies the allow-list's regressor types and,
-    later, the model's feature kind."""
+    ``reg`` (by default the process-wide registries) supplies the allow-list's regressor types and
+    the model's feature kind.  The metadata is checked as well as the pipeline (:func:`meta_problems`):
+    a manifest edited to name an unknown feature column or a non-number ``n_features`` is refused
+    here, with every problem by field path, not later in a live loop."""
     import skops.io as sio
 
     path = Path(path)
-    if not path.is_file():
-        raise UserError(f"model file {path} does not exist" if not path.exists()
-                        else f"{path} is not a model file (it is a folder)")
+    _check_regular(path)
     try:
         with zipfile.ZipFile(path) as zf:
             names = set(zf.namelist())
             if MANIFEST not in names or PIPELINE not in names:
                 raise UserError(f"{path} is not a faceapp model file (no {MANIFEST}); "
                                 "train one with `faceapp train`")
-            raw_manifest = zf.read(MANIFEST)
-            blob = zf.read(PIPELINE)
+            raw_manifest = _read_member(zf, MANIFEST, MAX_MANIFEST_BYTES, path)
+            blob = _read_member(zf, PIPELINE, MAX_PIPELINE_BYTES, path)
     except zipfile.BadZipFile:
         raise UserError(f"{path} is not a faceapp model file (not a ZIP archive, or damaged)") from None
+    except UserError:
+        raise
     except (zipfile.LargeZipFile, OSError, RuntimeError, EOFError) as exc:
         raise UserError(f"cannot read model file {path}: {exc}") from None
     except Exception as exc:  # noqa: BLE001 - a damaged member (bad CRC, bad compression) lands here
         raise UserError(f"{path} is damaged: {type(exc).__name__}: {exc}") from None
-    try:
-        manifest = json.loads(raw_manifest.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UserError(f"{path}: the manifest {MANIFEST} is not valid JSON ({exc})") from None
+    manifest = parse_json(raw_manifest, f"{path}: the manifest {MANIFEST}")
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise UserError(f"{path} is not a faceapp model file (manifest format is "
                         f"{manifest.get('format') if isinstance(manifest, dict) else manifest!r})")
@@ -239,6 +248,7 @@ def load_model(path: str | Path, reg: Registries | None = None) -> Model:
     if hashlib.sha256(blob).hexdigest() != manifest.get("pipeline_sha256"):
         raise UserError(f"{path}: the pipeline does not match its checksum: the file was modified or "
                         "damaged after it was saved; refusing to load it")
+    _check_unpacked_size(blob, path)
     try:
         untrusted = sio.get_untrusted_types(data=blob)
     except Exception as exc:  # noqa: BLE001 - skops raises various errors on malformed input
@@ -260,16 +270,136 @@ def load_model(path: str | Path, reg: Registries | None = None) -> Model:
     meta = manifest.get("meta")
     if not isinstance(meta, dict):
         raise UserError(f"{path}: the manifest has no metadata")
-    return Model(estimator, meta, reg=reg)
+    problems = meta_problems(meta, estimator)
+    if problems:
+        raise FileProblemsError(f"{path}: the model's metadata", problems)
+    model = Model(estimator, meta, reg=reg)
+    _check_feature_columns(model, path)
+    return model
+
+
+def _check_regular(path: Path) -> None:
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise UserError(f"model file {path} does not exist") from None
+    except OSError as exc:
+        raise UserError(f"cannot read model file {path}: {exc.strerror or exc}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise UserError(f"{path} is not a model file (it is a folder)")
+    if not stat.S_ISREG(st.st_mode):
+        raise UserError(f"{path} is not a regular file (a FIFO, device or socket); not read")
+
+
+def _read_member(zf: zipfile.ZipFile, name: str, limit: int, path: Path) -> bytes:
+    """A member's bytes, refused before unpacking when its declared size is above ``limit`` (the
+    reader never returns more than the declared size, so that bounds the memory)."""
+    info = zf.getinfo(name)
+    if info.file_size > limit:
+        raise UserError(f"{path}: {name} unpacks to {describe_bytes(info.file_size)}, more than the "
+                        f"{describe_bytes(limit)} a model file may hold; refused")
+    with zf.open(info) as fh:
+        return fh.read(limit + 1)
+
+
+def _check_unpacked_size(blob: bytes, path: Path) -> None:
+    """The skops file is itself a ZIP archive: its members, unpacked, must fit the same limit."""
+    try:
+        with zipfile.ZipFile(io.BytesIO(blob)) as inner:
+            total = sum(i.file_size for i in inner.infolist())
+    except zipfile.BadZipFile:
+        raise UserError(f"{path}: the pipeline is not a valid skops file (not a ZIP archive)") from None
+    if total > MAX_PIPELINE_BYTES:
+        raise UserError(f"{path}: the pipeline unpacks to {describe_bytes(total)}, more than the "
+                        f"{describe_bytes(MAX_PIPELINE_BYTES)} a model file may hold; refused")
+
+
+def meta_problems(meta: Mapping[str, Any], estimator: Any = None) -> list[tuple[str, str]]:
+    """``(field_path, message)`` for every metadata field a loaded model relies on that is missing or
+    wrong: the actuators (names of the stored head), the feature kind, the feature columns and their
+    count (and the fitted estimator's, when it says), the training feature ranges."""
+    from faceapp.hardware.head import head_from_dict, is_int
+
+    problems: list[tuple[str, str]] = []
+    head = None
+    if not isinstance(meta.get("head"), dict):
+        problems.append(("head", "the head description is missing (expected an object)"))
+    else:
+        try:
+            head = head_from_dict(meta["head"], source="model file")
+        except HeadFileError as exc:
+            problems += [(f"head.{where}" if where else "head", msg) for where, msg in exc.problems]
+    acts = meta.get("actuators")
+    if not (isinstance(acts, list) and acts and all(isinstance(a, str) for a in acts)):
+        problems.append(("actuators", "must be a non-empty list of actuator names"))
+    elif len(set(acts)) != len(acts):
+        problems.append(("actuators", "names an actuator twice"))
+    elif head is not None and [a for a in acts if a not in head.names]:
+        missing = [a for a in acts if a not in head.names]
+        problems.append(("actuators", f"{', '.join(map(repr, missing[:3]))} is not an actuator of the stored head"))
+    if not (isinstance(meta.get("feature_kind"), str) and meta["feature_kind"]):
+        problems.append(("feature_kind", f"must name a feature kind, got {meta.get('feature_kind')!r}"))
+    n = meta.get("n_features")
+    if n is not None and not (is_int(n) and n >= 1):
+        problems.append(("n_features", f"must be a whole number >= 1, got {n!r}"))
+        n = None
+    names = meta.get("feature_names")
+    if names is not None:
+        if not (isinstance(names, list) and names and all(isinstance(x, str) for x in names)):
+            problems.append(("feature_names", "must be a non-empty list of column names"))
+            names = None
+        elif len(set(names)) != len(names):
+            problems.append(("feature_names", "names a column twice"))
+        elif n is not None and len(names) != n:
+            problems.append(("feature_names", f"has {len(names)} names but n_features is {n}"))
+    fitted = getattr(estimator, "n_features_in_", None)
+    want = n if n is not None else (len(names) if names else None)
+    if is_int(fitted) and want is not None and fitted != want:
+        problems.append(("n_features", f"the metadata says {want} features, the fitted pipeline takes {fitted}"))
+    ranges = meta.get("feature_ranges")
+    if ranges is not None:
+        if not (isinstance(ranges, dict) and all(isinstance(ranges.get(k), list) for k in ("min", "max"))):
+            problems.append(("feature_ranges", "must be an object with lists 'min' and 'max'"))
+        else:
+            for k in ("min", "max"):
+                vals = ranges[k]
+                if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+                    problems.append((f"feature_ranges.{k}", "must be a list of numbers"))
+                elif want is not None and len(vals) != want:
+                    problems.append((f"feature_ranges.{k}", f"has {len(vals)} values for {want} features"))
+    return problems
+
+
+def _check_feature_columns(model: Model, path: Path) -> None:
+    """The stored feature names must be columns of the feature kind as installed; checked now (when the
+    kind is installed) so a tampered name is refused on load, not on the first live frame.  A kind no
+    installed plugin provides is said when the model is first used (:meth:`Model.features`)."""
+    try:
+        model._kind
+    except UserError:
+        return
+    try:
+        model._columns
+    except UserError as exc:
+        raise UserError(f"{path}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - a plugin kind's load_state/columns on tampered state
+        raise UserError(f"{path}: the stored feature state does not fit feature kind {model.feature_kind!r} "
+                        f"({type(exc).__name__}: {exc})") from None
 
 
 def read_manifest(path: str | Path) -> dict[str, Any]:
     """The manifest only (no pipeline is built): for listing models cheaply."""
+    path = Path(path)
+    _check_regular(path)
     try:
         with zipfile.ZipFile(path) as zf:
-            return json.loads(zf.read(MANIFEST).decode("utf-8"))
-    except (OSError, KeyError, zipfile.BadZipFile, json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raw = _read_member(zf, MANIFEST, MAX_MANIFEST_BYTES, path)
+    except (OSError, KeyError, zipfile.BadZipFile, RuntimeError, EOFError) as exc:
         raise UserError(f"{path} is not a faceapp model file ({exc})") from None
+    manifest = parse_json(raw, f"{path}: the manifest {MANIFEST}")
+    if not isinstance(manifest, dict):
+        raise UserError(f"{path} is not a faceapp model file (the manifest is not an object)")
+    return manifest
 
 
 def _plain(obj: Any) -> Any:

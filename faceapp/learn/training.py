@@ -27,6 +27,7 @@ from faceapp import __version__
 from faceapp.features import kinds as feat
 from faceapp.data.dataset import Dataset
 from faceapp.util.errors import UserError
+from faceapp.util.params import Param
 from faceapp.data.featurefile import FeatureTable, read_features
 from faceapp.hardware.head import Head
 from faceapp.learn.correlation_stats import unmoved_au_columns
@@ -176,6 +177,18 @@ def common_holds(data: dict[str, TrainingData]) -> dict[str, TrainingData]:
     return out
 
 
+SPLIT_SEED = Param("seed", int, 0, vmin=0, vmax=2 ** 32 - 1, label="seed",
+                   help="seed of the train/test split and of the models")
+"""The split's seed: NumPy takes any integer >= 0, scikit-learn's ``random_state`` only 0..2**32-1,
+so that is the range (checked before any data is read, so ``--seed -1`` is a message, not a
+traceback from deep inside a fit)."""
+
+
+def check_seed(seed: Any) -> int:
+    """``seed`` if it is a valid :data:`SPLIT_SEED`, else :class:`UserError` naming it."""
+    return SPLIT_SEED.check(seed)
+
+
 def split_by_hold(groups: np.ndarray | Sequence[int], test_fraction: float = 0.2, seed: int = 0
                   ) -> tuple[np.ndarray, np.ndarray]:
     """Row indices ``(train, test)`` such that all rows of one group (hold) are on one side.
@@ -185,6 +198,7 @@ def split_by_hold(groups: np.ndarray | Sequence[int], test_fraction: float = 0.2
     """
     if not 0.0 < test_fraction < 1.0:
         raise UserError(f"test fraction must be between 0 and 1 (exclusive), got {test_fraction}")
+    check_seed(seed)
     g = np.asarray(groups)
     uniq = np.unique(g)
     if uniq.size < 2:
@@ -225,13 +239,16 @@ def build_model(model: str, pca: int | None = None, seed: int = 0, reg: Any = No
 
 
 def fit_model(model: str, X: np.ndarray, Y: np.ndarray, pca: int | None = None, seed: int = 0,
-              reg: Any = None) -> Fitted:
+              reg: Any = None, n_jobs: int | None = None) -> Fitted:
     """Fit a registered regressor kind on ``X -> Y``.
 
     A grid search is replaced by its refitted best estimator (what gets saved and used) and its
     chosen parameters are returned.  Convergence warnings from the optimisers are silenced: an MLP
     stopped at its epoch budget, or a GP length scale at its bound (an input the model found
     irrelevant), is expected and the test RMSE is the judge.
+
+    ``n_jobs`` replaces the regressor's own parallelism (a grid search's ``n_jobs``; its fits go
+    through joblib, so to a Dask cluster under ``joblib.parallel_config(backend="dask")``).
 
     BLAS runs single-threaded here (grid searches still use two processes): these matrices are
     small, and on two busy cores OpenBLAS's threads wait on each other; measured on this machine
@@ -248,6 +265,8 @@ def fit_model(model: str, X: np.ndarray, Y: np.ndarray, pca: int | None = None, 
             raise UserError(f"PCA dimensions must be between 1 and {limit} (the number of features or "
                             f"training samples, whichever is smaller), got {pca}")
     est = build_model(model, pca=pca, seed=seed, reg=reg)
+    if n_jobs is not None and "n_jobs" in est.get_params(deep=False):
+        est.set_params(n_jobs=n_jobs)
     t0 = time.perf_counter()
     with warnings.catch_warnings(), threadpool_limits(limits=1, user_api="blas"):
         warnings.simplefilter("ignore", category=ConvergenceWarning)
@@ -279,7 +298,17 @@ def train_model(dataset: str | Path, features: str, model: str, pca: int | None 
     from datetime import datetime, timezone
 
 
-    data = load_training_data(dataset, kinds=(features,), extractor=extractor, reg=reg)[features]
+    from faceapp.learn.neutral import neutral_reference
+
+    if reg is None:
+        from faceapp.plugins import registries
+
+        reg = registries()
+    ds = open_dataset(dataset)
+    extractor = choose_extractor(ds, extractor)
+    table = read_feature_table(ds, extractor)
+    data = load_training_data(dataset, kinds=(features,), extractor=extractor, ds=ds, table=table,
+                              reg=reg)[features]
     train_rows, test_rows = split_by_hold(data.holds, test_fraction, seed)
     excluded: list[str] = []
     if features == "aus" and not keep_all_aus:
@@ -296,6 +325,8 @@ def train_model(dataset: str | Path, features: str, model: str, pca: int | None 
         "actuators": data.actuators,
         "actuator_labels": [head.actuator(a).label for a in data.actuators],
         "feature_kind": features,
+        "transfers": bool(reg.feature_kinds.get(features).transfers),
+        "neutral": neutral_reference(ds, table),
         "feature_names": data.feature_names,
         "feature_params": data.params,
         "n_features": int(X.shape[1]),

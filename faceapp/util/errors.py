@@ -15,8 +15,9 @@ class UserError(Exception):
     exit_code = 2
 
 
-class HeadFileError(UserError):
-    """A head file could not be read or has invalid fields.
+class FileProblemsError(UserError):
+    """A file (a head file, a dataset's ``dataset.json``, a model's manifest) could not be read or
+    has invalid fields.
 
     ``problems`` holds one ``(field_path, message)`` pair per problem so that every mistake in a
     file is reported at once, not one per run.
@@ -28,6 +29,10 @@ class HeadFileError(UserError):
         lines = [f"{source}: {len(self.problems)} problem(s)"]
         lines += [f"  {path}: {msg}" if path else f"  {msg}" for path, msg in self.problems]
         super().__init__("\n".join(lines))
+
+
+class HeadFileError(FileProblemsError):
+    """A head file could not be read or has invalid fields (see :class:`FileProblemsError`)."""
 
 
 class TransportError(UserError):

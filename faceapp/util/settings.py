@@ -13,11 +13,16 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from faceapp.util.errors import UserError
 from faceapp.util.paths import config_dir
 from faceapp.util.files import atomic_write
+from faceapp.util.untrusted import parse_json, read_regular
 
 FORMAT = 1
 FILENAME = "gui.json"
+MAX_SETTINGS_BYTES = 4 << 20
+"""The settings are a few KB; a larger file (or a FIFO, or one nested deeper than
+:data:`~faceapp.util.untrusted.MAX_DEPTH`) is not used, and the window starts with defaults."""
 
 
 def default_path() -> Path:
@@ -44,8 +49,10 @@ class Settings:
         if not self.path.exists():
             return
         try:
-            raw = json.loads(self.path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raw = parse_json(read_regular(self.path, MAX_SETTINGS_BYTES, "settings file"), str(self.path))
+        except FileNotFoundError:
+            return
+        except UserError as exc:
             self.problem = f"{self.path}: settings unreadable ({exc}); starting with defaults"
             return
         if not isinstance(raw, dict) or not isinstance(raw.get("settings"), dict):

@@ -8,6 +8,8 @@ This package contributes, through the ``faceapp`` entry-point group like any plu
   the actuators of the alab-android head file);
 - transport ``sim`` (:mod:`.transport`): commands go to a :class:`~.world.SimWorld`;
 - frame source ``sim`` (:mod:`.camera`): renders that world, optionally with a stale buffer;
+- frame source ``sim-person`` (:mod:`.person`): a second simulated person with known actuator
+  values and a face geometry of its own, for measuring mirror mode;
 - extractor ``sim`` (:mod:`.extractor`): the ground truth carried by simulated frames.
 
 All parameters (physics, couplings, deformation, camera) are in :mod:`.params`.
@@ -44,8 +46,9 @@ def faceapp_transports():
 @faceapp.hookimpl
 def faceapp_frame_sources():
     from .camera import KIND
+    from .person import KIND as PERSON
 
-    return [KIND]
+    return [KIND, PERSON]
 
 
 @faceapp.hookimpl

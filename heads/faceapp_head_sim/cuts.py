@@ -3,8 +3,8 @@
 They are computed at full resolution in small regions, since their edges are true discontinuities:
 the upper lid slides down over the eye (the skin above it stretches, the lash line moves down and
 hides the iris), the lower lid rises, the iris shifts inside the eye opening, and the lower lip
-separates from the teeth along the inner-lip line, leaving a gap that is painted as a dark inner
-mouth.  Each is a closed-form, piecewise-linear map, so its forward action on a landmark is exact
+separates from the upper one along the line where the closed lips meet (the inner-lip landmarks),
+leaving a gap that is painted as a dark inner mouth.  Each is a closed-form, piecewise-linear map, so its forward action on a landmark is exact
 (:meth:`Cuts.eyes_forward`, :meth:`Cuts.mouth_forward`) and its backward action on the renderer's
 map is the same formula inverted (:meth:`Cuts.apply_eyes`, :meth:`Cuts.apply_mouth`).
 """
@@ -17,6 +17,9 @@ import numpy as np
 
 from .face import LEFT_EYE, RIGHT_EYE
 from .params import CH, DeformParams
+
+UPPER_LIP_ROWS = (48, 49, 50, 51, 52, 53, 54, 60, 61, 62, 63, 64)
+"""The landmarks of the upper lip (and the corners): at rest the inner upper lip lies on the cut."""
 
 
 @dataclass
@@ -43,7 +46,7 @@ class EyeGeometry:
 class MouthGeometry:
     """The lower face below the inner-lip line (the cut), per image column.
 
-    ``cut``: y of the teeth edge / inner lower lip; ``prof``: 1 mid-mouth, 0 at and beyond the
+    ``cut``: y of the line where the closed lips meet (inner lips); ``prof``: 1 mid-mouth, 0 at and beyond the
     corners (the lips stay joined there); ``chin``: depth of the jaw line below the cut; ``side``:
     1 across the chin, 0 beyond the jaw angles (how much of the jaw drop a column takes).
     """
@@ -64,7 +67,7 @@ class MouthGeometry:
         hi = max(self.x1, self.side_x[3]) + 8
         xs = np.arange(lo, hi, 0.5)
         t = np.clip((xs - self.x0) / (self.x1 - self.x0), 0.0, 1.0)
-        prof = np.sin(np.pi * t) ** 0.6
+        prof = np.sin(np.pi * t) ** 0.9     # a lens: the lips stay joined at the corners, the gap tapers
         a, b, c, d = self.side_x
         ramp_l = np.clip((xs - a) / (b - a), 0, 1)
         ramp_r = np.clip((d - xs) / (d - c), 0, 1)
@@ -203,8 +206,9 @@ class Cuts:
         return (p.lip_part * max(0.0, float(ch[CH["lip_part"]])), p.jaw_drop * max(0.0, float(ch[CH["jaw"]])))
 
     def mouth_forward(self, pts: np.ndarray, ch: np.ndarray) -> np.ndarray:
-        """Points below the cut move down: the lower lip rigidly, the skin to the chin stretching
-        or compressing linearly, the neck below the chin absorbing the jaw drop."""
+        """Landmarks (68, 2) below the cut move down: the lower lip rigidly, the skin to the chin
+        stretching or compressing linearly, the neck below the chin absorbing the jaw drop.  The
+        upper lip's landmarks stay, although the inner ones lie on the cut (the lips are closed)."""
         lip_drop, jaw_drop = self.mouth_drops(ch)
         if lip_drop <= 0 and jaw_drop <= 0:
             return pts
@@ -217,6 +221,9 @@ class Cuts:
         shift = np.where(d <= lip, g_top, g_top + (g_chin - g_top) * (d - lip) / (chin - lip))
         shift = np.where(d > chin, g_chin * (1 - (d - chin) / fade), shift)
         shift = np.where((d < -0.5) | (d > chin + fade), 0.0, shift)
+        if len(pts) == 68:
+            # the closed lips meet on the cut: the upper lip's landmarks lie on it and stay put
+            shift[list(UPPER_LIP_ROWS)] = 0.0
         out = pts.copy()
         out[:, 1] = pts[:, 1] + shift
         return out
@@ -258,8 +265,8 @@ class Cuts:
 
     def mouth_gap(self, coarse: np.ndarray, ch: np.ndarray,
                   box: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
-        """Over an output box: alpha of the open mouth's gap and its depth (0 under the teeth, 1 at
-        the lower lip), from the smooth map before the mouth operation, sampled as ``cv2.resize``
+        """Over an output box: alpha of the open mouth's gap and its shade (0: darkest, under the
+        upper lip and in the corners; 1: the tongue's red mid-mouth above the lower lip), from the smooth map before the mouth operation, sampled as ``cv2.resize``
         would (so the gap sits exactly where the landmarks say)."""
         x0, y0, x1, y1 = box
         # what sample_grid(coarse, pixel coordinates) gives, with the coordinates precomputed
@@ -269,9 +276,13 @@ class Cuts:
         lip_drop, jaw_drop = self.mouth_drops(ch)
         g_top = np.float32(lip_drop + jaw_drop) * prof * side
         d_out = pre_y - cut
-        alpha = np.clip(d_out + 0.5, 0, 1) * np.clip(g_top - d_out + 0.5, 0, 1) * np.clip(g_top * 0.4, 0, 1)
+        # soft edges about as wide as the photo's own (it is upscaled 2.4 times): the lips' inner
+        # edges shade into the dark rather than ending in a cut-out line
+        alpha = (np.clip((d_out + 1.0) * 0.5, 0, 1) * np.clip((g_top - d_out + 1.0) * 0.5, 0, 1)
+                 * np.clip(g_top * 0.4, 0, 1))
         depth = np.clip(d_out / np.maximum(g_top, 1e-3), 0, 1)
-        return alpha, depth * depth * np.clip(g_top * (1 / 12.0), 0, 1)
+        # darkest under the upper lip and deep in the corners, the tongue's red only mid-mouth
+        return alpha, depth * depth * np.sqrt(prof) * np.clip(g_top * (1 / 12.0), 0, 1)
 
     def _eye_backward(self, full: np.ndarray, eye: EyeGeometry, ch: np.ndarray,
                       box: tuple[int, int, int, int]) -> None:

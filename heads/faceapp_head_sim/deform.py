@@ -6,7 +6,7 @@ goes through them (forward), undone in reverse order (backward):
 
 1. **Cut operations** near the eyes and the mouth, computed at full resolution in small regions
    (:mod:`faceapp_head_sim.cuts`, held by the deformer as ``cuts``): the lids slide over the eye,
-   the iris shifts, the lower lip separates from the teeth.  Each is a closed-form, piecewise-linear
+   the iris shifts, the lower lip separates from the upper one.  Each is a closed-form, piecewise-linear
    map, so its forward action on a landmark is exact.
 2. **Smooth fields**: per channel a backward displacement field on a coarse grid (thin-plate spline
    through the channel's landmark displacements, centred at the displaced positions, with every other

@@ -134,8 +134,8 @@ AU_MAP: dict[str, dict[str, float]] = {
 }
 """Ground-truth AU intensities of the simulator: ``5 * clip(sum(weight * channel), 0, 1)``.
 
-They say which FACS action each simulated muscle performs, measured from the neutral photo (which
-already smiles: its own AU6/AU12/AU25 count as zero).  They are what the simulator *does*, not what
+They say which FACS action each simulated muscle performs, measured from the neutral photo (made
+neutral at asset time, :mod:`faceapp_head_sim.neutralize`: closed lips, relaxed corners and cheeks).  They are what the simulator *does*, not what
 an AU detector would *see*; AU10 and AU15 have no muscle of their own, as on the real head."""
 
 
@@ -158,7 +158,7 @@ class DeformParams:
     lip_part: float = 14.0             # lower lip drop at lip_part = 1, mouth centre (px)
     jaw_drop: float = 28.0             # chin (and lower lip) drop at jaw = 1 (px)
     jaw_fade: float = 45.0             # below the chin the drop fades out over this much neck (px)
-    mouth_dark: tuple[int, int, int] = (22, 18, 34)    # inner mouth under the teeth, BGR
+    mouth_dark: tuple[int, int, int] = (22, 18, 34)    # inner mouth under the upper lip, BGR
     mouth_floor: tuple[int, int, int] = (52, 48, 105)  # tongue / lower mouth, just above the lower lip
     yaw_deg: float = 16.0              # lean_head at full response turns the head this much
     pitch_deg: float = 11.0            # nod at full response

@@ -142,7 +142,7 @@ class Renderer:
 
     def _paint_mouth(self, img: np.ndarray, gap: tuple[np.ndarray, np.ndarray],
                      box: tuple[int, int, int, int]) -> None:
-        """Blend the inner mouth's colour (dark under the teeth, redder toward the lower lip) into
+        """Blend the inner mouth's colour (dark under the upper lip, redder toward the lower lip) into
         the gap; ``gap`` is (alpha, depth) over ``box`` from :meth:`~faceapp_head_sim.cuts.Cuts.mouth_gap`."""
         alpha, depth = gap
         rows = np.flatnonzero(alpha.max(axis=1) > 0)

@@ -9,6 +9,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from faceapp.data.observation import Observation
 from faceapp.util.clock import Clock, VirtualClock
 from faceapp.util.errors import TransportError
 from faceapp.hardware.head import Head, is_int
@@ -31,6 +32,11 @@ class SimTransport(Transport):
 
     def _write(self, pose: np.ndarray) -> None:
         self.world.command(pose)
+
+    def observe(self) -> Observation:
+        """What the simulated face shows now (the simulator's ground truth, no pixels): the mirror
+        loop records it after each command as the robot's features (``robot.csv``)."""
+        return self.world.truth()
 
     def describe(self) -> str:
         clock = "virtual clock" if getattr(self.clock, "virtual", False) else "real time"

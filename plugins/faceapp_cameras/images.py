@@ -12,6 +12,7 @@ from typing import Any
 
 from faceapp.hardware.camera import Frame, FrameSource
 from faceapp.util.errors import UserError
+from faceapp.util.images import read_image
 
 PREFIX = "images:"
 IMAGE_EXTENSIONS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm"}
@@ -27,7 +28,7 @@ def accepts_images(spec: str) -> bool:
 
 def natural_key(name: str) -> list[Any]:
     """Sort key that orders embedded numbers by value: ``a2`` < ``a10``."""
-    return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]
+    return [int(part) if part.isdecimal() else part.lower() for part in re.split(r"(\d+)", name)]
 
 
 def list_images(folder: Path) -> list[Path]:
@@ -55,14 +56,12 @@ class ImageFolderSource(FrameSource):
         self._index = 0
 
     def read(self) -> Frame | None:
-        import cv2
-
         if self._pos >= len(self.files):
             if not self.loop:
                 return None
             self._pos = 0
         path = self.files[self._pos]
-        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        image = read_image(path)  # refused above MAX_IMAGE_PIXELS, before decoding
         if image is None:
             raise UserError(f"camera: cannot read image {path} (damaged or not an image)")
         frame = Frame(image=image, t=self._index / self.fps, index=self._index,

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from faceapp.hardware.camera import Frame, FrameSource
+from faceapp.hardware.camera import Frame, FrameSource, webcam_index
 from faceapp.util.clock import Clock, RealClock
 from faceapp.util.errors import UserError
 
@@ -33,7 +33,7 @@ def accepts_opencv(spec: str) -> bool:
     """A device index, ``opencv:...``, a stream URL, or an existing video file."""
     if spec.startswith(PREFIX):
         return True
-    if spec.isdigit():
+    if spec.isascii() and spec.isdigit():  # a webcam index (OpenCVSource refuses one above 99)
         return True
     if "://" in spec:
         return True
@@ -54,11 +54,12 @@ class OpenCVSource(FrameSource):
         self._cv2 = cv2
         self.spec = spec
         target = _target(spec)
-        self.is_device = target.isdigit()
+        index = webcam_index(target)
+        self.is_device = index is not None
         if not self.is_device and "://" not in target and not os.path.isfile(target):
             raise UserError(f"camera {spec!r}: no such video file")
         self.clock = clock or RealClock()
-        source: Any = int(target) if self.is_device else target
+        source: Any = index if self.is_device else target
         cap = _quietly(lambda: cv2.VideoCapture(source, backend) if backend is not None
                        else cv2.VideoCapture(source))
         if not cap.isOpened():

@@ -4,7 +4,10 @@ errors told in words.
 A new recording goes only into a folder that does not exist or is empty, so that it can never mix
 with or overwrite data; an existing dataset is continued by resuming it.  A lock file (``.lock``,
 ``flock``) refuses a second writer on the same folder; the kernel drops the lock with the process,
-even after SIGKILL, so a crash never leaves a folder locked.
+even after SIGKILL, so a crash never leaves a folder locked.  A new dataset's folder is made with one
+``mkdir`` and locked before anything is written into it (:func:`make_folder`, :func:`lock_folder`), so
+two recorders started together on one new folder cannot both use it, and the one refused deletes
+nothing.
 """
 from __future__ import annotations
 
@@ -20,6 +23,12 @@ from faceapp.util.errors import UserError
 LOCK_FILE = ".lock"
 
 
+def _leftover(name: str) -> bool:
+    """Entries that do not make a folder "not empty": the lock file and a temporary dataset.json of
+    :func:`~faceapp.util.files.atomic_write` (what a run killed while creating the dataset leaves)."""
+    return name == LOCK_FILE or (name.startswith(f".{META_FILE}.") and name.endswith(".tmp"))
+
+
 def check_new_folder(out: Path) -> None:
     """Refuse to record into something that already holds data (nothing is changed)."""
     out = Path(out)
@@ -33,17 +42,33 @@ def check_new_folder(out: Path) -> None:
                 status = "unreadable"
             raise UserError(f"{out} already holds a dataset (status {status}); nothing was changed. "
                             "Resume it to continue it, or record into another folder")
-        entries = sorted(p.name for p in out.iterdir())
+        entries = sorted(p.name for p in out.iterdir() if not _leftover(p.name))
         if entries:
             shown = ", ".join(entries[:5]) + (", ..." if len(entries) > 5 else "")
             raise UserError(f"{out} is not empty ({shown}); nothing was changed. Record into a new "
                             "or empty folder")
 
 
+def make_folder(out: Path) -> bool:
+    """Make the dataset folder with one ``mkdir``; True if this call made it, False if it exists.
+
+    One system call decides: two recorders started together on the same new folder cannot both
+    believe they made it (checking ``exists()`` first and then making it leaves a gap between)."""
+    try:
+        out.mkdir(parents=True)
+    except FileExistsError:
+        if not out.is_dir():
+            raise UserError(f"{out} exists and is not a folder; pick a new folder name") from None
+        return False
+    return True
+
+
 def lock_folder(path: Path) -> int:
     """Take the folder's writer lock; return its file descriptor (close it to release the lock).
 
-    One writer per dataset: a second recording or resume of the same folder is refused."""
+    One writer per dataset: a second recording or resume of the same folder is refused.  The lock
+    must be on the file that is ``.lock`` now: a failed create removes the folder it made while
+    holding the lock, and a run that opened the old lock file just before must not go on with it."""
     import fcntl
 
     fd = os.open(path / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
@@ -53,15 +78,24 @@ def lock_folder(path: Path) -> int:
         os.close(fd)
         raise UserError(f"{path} is being recorded by another faceapp process; wait for it or stop "
                         "it first") from None
+    try:
+        current = os.path.samestat(os.fstat(fd), os.stat(path / LOCK_FILE))
+    except OSError:
+        current = False
+    if not current:
+        os.close(fd)
+        raise UserError(f"{path} was removed or replaced by another faceapp process while this one was "
+                        "starting; nothing was changed. Try again")
     return fd
 
 
 def remove_created(out: Path, made_folder: bool) -> None:
-    """Undo a failed create: only what create itself made."""
+    """Undo a failed create: only what create itself made.  The caller still holds the folder's lock,
+    which is what makes removing the folder safe: no other recorder can be writing into it."""
     if made_folder:
         shutil.rmtree(out, ignore_errors=True)
         return
-    for name in (SAMPLES_FILE, META_FILE, LOCK_FILE):
+    for name in (SAMPLES_FILE, META_FILE):  # the lock file stays: it may not be ours, and it is harmless
         try:
             (out / name).unlink()
         except OSError:

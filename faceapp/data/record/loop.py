@@ -26,8 +26,8 @@ from typing import Any, Callable, Mapping
 from faceapp import __version__
 from faceapp.data.dataset import (FEATURES_DIR, FORMAT, FRAMES_DIR, META_FILE, SAMPLES_FILE, read_meta, samples_header,
                                   write_meta)
-from faceapp.data.record.folder import (check_new_folder, folder_bytes, lock_folder, now_iso, oserror_message,
-                                        remove_created)
+from faceapp.data.record.folder import (check_new_folder, folder_bytes, lock_folder, make_folder, now_iso,
+                                        oserror_message, remove_created)
 from faceapp.data.record.resume import check_same_head, repair
 from faceapp.data.record.settings import RecordSettings
 from faceapp.data.record.writer import TRUTH_EXTRACTOR, RowWriter, truth_path
@@ -70,6 +70,8 @@ class Recording:
         self.schedule: Schedule = make_schedule(head, settings.schedule) if schedule is None else schedule
         self.rows_done = rows_done
         self.created_folder = created_folder
+        self.repair_notes: list[str] = []
+        """What a resume's repair cut or rebuilt, and why (shown to the operator, kept in the session)."""
         self._lock_fd: int | None = None
 
     @property
@@ -102,11 +104,17 @@ class Recording:
     @classmethod
     def create(cls, out: str | Path, head: Head, settings: RecordSettings, camera: Mapping[str, Any],
                transport: Mapping[str, Any] | None = None) -> "Recording":
-        """Start a new dataset in ``out`` (which must not exist or be empty)."""
+        """Start a new dataset in ``out`` (which must not exist or be empty).
+
+        Two recorders started together on the same new folder: the folder is made with one
+        ``mkdir`` (or found made), locked before anything is written into it and checked empty
+        again under the lock, so exactly one of them goes on and the other is refused, deleting
+        nothing.  ``dataset.json`` is written first, so a crash at any later point leaves a dataset
+        that resumes (:func:`~faceapp.data.record.resume.repair` rebuilds a missing or torn
+        samples.csv header).  On a write error only what this call made is removed, under the lock."""
         out = Path(out)
         settings.check()
         check_new_folder(out)
-        made = not out.exists()
         schedule = make_schedule(head, settings.schedule)  # before touching the disk: bad params fail here
         meta = {
             "format": FORMAT,
@@ -125,18 +133,35 @@ class Recording:
             "sessions": [],
         }
         try:
-            out.mkdir(parents=True, exist_ok=True)
+            made = make_folder(out)
+            fd = lock_folder(out)  # refused if another recorder got here first: nothing is removed
+        except OSError as exc:
+            raise UserError(oserror_message(out, exc)) from None
+        rec = cls(out, meta, head, settings, 0, created_folder=made, schedule=schedule)
+        rec._lock_fd = fd
+        try:
+            check_new_folder(out)  # under the lock: the other recorder may have filled it meanwhile
+        except UserError as exc:
+            rec.close()
+            raise UserError(f"another recorder started on {out} just before this one; {exc}") from None
+        except BaseException:
+            rec.close()
+            raise
+        try:
+            write_meta(out, meta)
             (out / FRAMES_DIR).mkdir()
             with open(out / SAMPLES_FILE, "x", encoding="utf-8", newline="") as fh:
                 fh.write(",".join(samples_header(head.names)) + "\n")
                 fh.flush()
                 os.fsync(fh.fileno())
-            write_meta(out, meta)
         except OSError as exc:
             remove_created(out, made)
+            rec.close()
             raise UserError(oserror_message(out, exc)) from None
-        rec = cls(out, meta, head, settings, 0, created_folder=made, schedule=schedule)
-        rec._lock()
+        except BaseException:
+            remove_created(out, made)
+            rec.close()
+            raise
         return rec
 
     @classmethod
@@ -159,7 +184,9 @@ class Recording:
             rec.meta = read_meta(out)  # as left by a writer that may have finished meanwhile
             if rec.meta["status"] == "complete":
                 raise UserError(f"{out} is already complete; nothing to resume")
-            rec.rows_done = repair(out, rec.schedule, settings.image_format)
+            fixed = repair(out, rec.schedule, settings.image_format, rec.meta)
+            rec.rows_done = fixed.rows
+            rec.repair_notes = list(fixed.notes)
         except OSError as exc:
             rec.close()
             raise UserError(oserror_message(out, exc)) from None
@@ -198,7 +225,8 @@ class Recording:
         head0 = clock.now()
         time_base = self._last_time()
         session = {"started": now_iso(), "first_row": first_row, "app_version": __version__,
-                   "transport": transport.describe(), "camera": camera.describe()}
+                   "transport": transport.describe(), "camera": camera.describe(),
+                   **({"repaired": list(self.repair_notes)} if self.repair_notes else {})}
         writer = RowWriter(self.path, self.settings, self.rows_done, workers=workers, max_inflight=max_inflight,
                            fsync_interval=fsync_interval)
         reason, error = "", None
@@ -260,11 +288,21 @@ class Recording:
         if self.rows_done >= self.total:
             return False
         pos, idx0 = self.schedule.locate(self.rows_done)
+        clock = transport.clock
+        last_send = -float("inf")
         for step in self.schedule.steps[pos:]:
             if stop is not None and stop.is_set():
                 return True
+            gap = last_send + transport.min_interval - clock.now()
+            if not getattr(clock, "virtual", False) and max(gap, 0.0) + self.settings.settle >= LONG_WAIT_S:
+                writer.drain()  # the frames in flight reach the disk before a long wait, not after it
+            # Wait out the rate limit here, where a stop is seen, so send_now does not block on it.
+            if _wait(clock, gap, stop):
+                return True
             transport.send_now(step.values)
-            transport.clock.sleep(self.settings.settle)
+            last_send = clock.now()
+            if _wait(clock, self.settings.settle, stop):
+                return True
             camera.flush()
             for idx in range(idx0, step.frames):
                 frame = camera.read()
@@ -303,6 +341,33 @@ class Recording:
         write_meta(self.path, meta)
         if durable:
             self.meta = meta
+
+
+WAIT_SLICE_S = 0.1
+"""A real-clock wait checks the stop event at least this often."""
+LONG_WAIT_S = 0.5
+"""Before a real-clock wait this long the frames in flight are committed first (a crash during the
+wait then loses nothing filmed)."""
+
+
+def _wait(clock: Any, seconds: float, stop: threading.Event | None) -> bool:
+    """Sleep ``seconds`` on ``clock``; True if ``stop`` was set meanwhile.
+
+    On a real clock the wait is spent on ``stop.wait`` in short slices, so Ctrl-C or SIGTERM (whose
+    handler sets ``stop``) ends a long settle or rate-limit gap at once instead of after it; a
+    virtual clock's sleep costs no time and is taken whole."""
+    if seconds <= 0:
+        return stop is not None and stop.is_set()
+    if stop is None or getattr(clock, "virtual", False):
+        clock.sleep(seconds)
+        return stop is not None and stop.is_set()
+    end = clock.now() + seconds
+    while True:
+        left = end - clock.now()
+        if left <= 0:
+            return stop.is_set()
+        if stop.wait(min(left, WAIT_SLICE_S)):
+            return True
 
 
 def row_counts(schedule: Schedule, rows: int) -> dict[str, Any]:

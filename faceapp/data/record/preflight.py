@@ -204,7 +204,8 @@ def prepare_recording(request: RecordRequest, reg: Registries | None = None) -> 
         transport = open_transport(plan.head, port=request.port, kind=request.transport, reg=reg)
         camera = open_camera(plan.camera_spec, head=plan.head, transport=transport, reg=reg)
         check_camera_films_transport(camera, transport)
-        warnings = rig_warnings(rec.meta, plan.camera_spec, camera, transport) if rec is not None else []
+        warnings = [*rec.repair_notes, *rig_warnings(rec.meta, plan.camera_spec, camera, transport)] \
+            if rec is not None else []
         if rec is None:
             rec = Recording.create(plan.out, plan.head, plan.settings,
                                    camera={"spec": plan.camera_spec, "kind": camera.kind,

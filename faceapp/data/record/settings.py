@@ -13,25 +13,39 @@ from typing import Any, Mapping
 from faceapp.data.dataset import META_FILE
 from faceapp.data.schedule import (HOLD_FRAMES, INTERP_STEPS, NEUTRAL_RATIO, RANDOM_FRAMES, SAMPLER, SCHEDULE_PARAMS,
                                    SEED, ScheduleParams)
-from faceapp.hardware.head import Head
+from faceapp.hardware.head import MAX_SETTLE_S, Head
 from faceapp.util.errors import UserError
 from faceapp.util.params import Param, by_name, check_values
 
 PROTOCOL = "random-motion"
 IMAGE_FORMATS = ("jpg", "png")
 
-SETTLE = Param("settle", float, 0.25, vmin=0, vmax=3600, vmax_open=True, unit="s", label="settle time",
+SETTLE = Param("settle", float, 0.25, vmin=0, vmax=MAX_SETTLE_S, vmax_open=True, unit="s", label="settle time",
                metavar="S", default_text="the head's settle, 0.25",
                help="seconds to wait after each command before filming")
 IMAGE_FORMAT = Param("image_format", str, "jpg", choices=IMAGE_FORMATS, label="image format", flag="--png",
                      switch="png", help="store lossless PNG frames instead of JPEG")
-JPEG_QUALITY = Param("jpeg_quality", int, 95, vmin=1, vmax=100, label="JPEG quality", metavar="Q",
-                     help="JPEG quality")
+JPEG_QUALITY = Param("jpeg_quality", int, 75, vmin=1, vmax=100, label="JPEG quality", metavar="Q",
+                     help="JPEG quality of the random holds' frames, the ones the models learn from "
+                          "(docs/PERFORMANCE.md compares the choices)")
+NEUTRAL_JPEG_QUALITY = Param("neutral_jpeg_quality", int, 40, vmin=1, vmax=100, label="neutral JPEG quality",
+                             metavar="Q",
+                             help="JPEG quality of the other frames: the neutral holds (only their landmarks "
+                                  "are used: the neutral-face reference) and the interpolation previews")
 PNG_COMPRESSION = Param("png_compression", int, 1, vmin=0, vmax=9, label="PNG compression", cli=False,
                         help="zlib level of PNG frames; 1 (OpenCV's default) is fast, files ~10% larger than 9")
-RECORDING_PARAMS: tuple[Param, ...] = (SETTLE, IMAGE_FORMAT, JPEG_QUALITY, PNG_COMPRESSION)
+INTERP_FRAMES = ("preview", "full")
+INTERP_PIXELS = Param("interp_frames", str, "preview", choices=INTERP_FRAMES, label="interpolation frames",
+                      metavar="HOW",
+                      help="pixels kept of the frames filmed while the head moves between holds: 'preview' "
+                           "(a quarter-size image; nothing learns from them, extraction skips them) or "
+                           "'full'")
+PREVIEW_SCALE = 4
+"""An interpolation frame's preview is the frame at 1/4 of its width and height."""
+RECORDING_PARAMS: tuple[Param, ...] = (SETTLE, IMAGE_FORMAT, JPEG_QUALITY, NEUTRAL_JPEG_QUALITY, PNG_COMPRESSION,
+                                       INTERP_PIXELS)
 RECORD_PARAMS: tuple[Param, ...] = (RANDOM_FRAMES, NEUTRAL_RATIO, INTERP_STEPS, HOLD_FRAMES, SEED, SETTLE, SAMPLER,
-                                    IMAGE_FORMAT, JPEG_QUALITY, PNG_COMPRESSION)
+                                    IMAGE_FORMAT, JPEG_QUALITY, NEUTRAL_JPEG_QUALITY, PNG_COMPRESSION, INTERP_PIXELS)
 """Every parameter of a recording (the schedule's and these), in the order the CLI and a form show them."""
 
 
@@ -44,6 +58,12 @@ class RecordSettings:
     image_format: str = IMAGE_FORMAT.default
     jpeg_quality: int = JPEG_QUALITY.default
     png_compression: int = PNG_COMPRESSION.default
+    interp_frames: str = INTERP_PIXELS.default
+    neutral_jpeg_quality: int = NEUTRAL_JPEG_QUALITY.default
+
+    def quality_of(self, kind: str) -> int:
+        """The JPEG quality of a frame of a step of ``kind`` (random, neutral, interp)."""
+        return int(self.jpeg_quality if kind == "random" else self.neutral_jpeg_quality)
 
     def check(self) -> "RecordSettings":
         """Raise :class:`UserError` naming the first bad parameter."""
@@ -79,8 +99,10 @@ class RecordSettings:
         d: dict[str, Any] = {"format": self.image_format}
         if self.image_format == "jpg":
             d["jpeg_quality"] = int(self.jpeg_quality)
+            d["neutral_jpeg_quality"] = int(self.neutral_jpeg_quality)
         else:
             d["png_compression"] = int(self.png_compression)
+        d["interp"] = self.interp_frames
         return d
 
     @classmethod
@@ -95,7 +117,12 @@ class RecordSettings:
             return cls(schedule=sched, settle=float(proto.get("settle", SETTLE.default)),
                        image_format=str(frames.get("format", IMAGE_FORMAT.default)),
                        jpeg_quality=int(frames.get("jpeg_quality", JPEG_QUALITY.default)),
-                       png_compression=int(frames.get("png_compression", PNG_COMPRESSION.default))).check()
+                       # recordings from before this setting used one quality for every frame
+                       neutral_jpeg_quality=int(frames.get("neutral_jpeg_quality",
+                                                           frames.get("jpeg_quality", NEUTRAL_JPEG_QUALITY.default))),
+                       png_compression=int(frames.get("png_compression", PNG_COMPRESSION.default)),
+                       # recordings from before this setting kept every frame whole
+                       interp_frames=str(frames.get("interp", "full"))).check()
         except (TypeError, ValueError, UserError) as exc:
             raise UserError(f"{META_FILE}: bad protocol parameters: {exc}") from None
 

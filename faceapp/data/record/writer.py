@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from faceapp.data.dataset import FEATURES_DIR, FRAMES_DIR, SAMPLES_FILE, format_sample_row, frame_name, fsync_dir
-from faceapp.data.record.settings import RecordSettings
+from faceapp.data.record.settings import PREVIEW_SCALE, RecordSettings
 
 TRUTH_EXTRACTOR = "sim"
 
@@ -36,14 +36,21 @@ def truth_path(folder: Path) -> Path:
     return folder / FEATURES_DIR / f"{TRUTH_EXTRACTOR}.csv"
 
 
-def encode_image(image: np.ndarray, settings: RecordSettings) -> bytes:
-    """Encode one BGR frame as the dataset stores it."""
+def encode_image(image: np.ndarray, settings: RecordSettings, preview: bool = False, kind: str = "random") -> bytes:
+    """Encode one BGR frame as the dataset stores it: a frame of a step of ``kind`` at its JPEG
+    quality (:meth:`RecordSettings.quality_of`); ``preview``: an interpolation frame kept as a preview
+    (:data:`~faceapp.data.record.settings.INTERP_PIXELS`), at 1/4 of its width and height."""
     import cv2
+
+    if preview:
+        h, w = image.shape[:2]
+        image = cv2.resize(image, (max(1, w // PREVIEW_SCALE), max(1, h // PREVIEW_SCALE)),
+                           interpolation=cv2.INTER_AREA)
 
     if settings.image_format == "png":
         ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, int(settings.png_compression)])
     else:
-        ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(settings.jpeg_quality)])
+        ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, settings.quality_of(kind)])
     if not ok:
         raise ValueError(f"OpenCV could not encode a {image.shape} {image.dtype} frame as {settings.image_format}")
     return buf.tobytes()
@@ -159,15 +166,17 @@ class RowWriter:
         line = format_sample_row(step.step, step.kind, idx, t, step.values, name).encode()
         image = np.array(frame.image, copy=True)  # the source may reuse its buffer
         want_truth = frame.truth is not None and self.truth_ok
+        preview = step.kind == "interp" and self.settings.interp_frames == "preview"
         fut = self.pool.submit(self._write_frame, self.frames_dir / name, image,
-                               frame.truth if want_truth else None, row + 1, t)
+                               frame.truth if want_truth else None, row + 1, t, preview, step.kind)
         self.pending.append((fut, row, line))
         self._commit(block=len(self.pending) >= self.max_inflight)
 
-    def _write_frame(self, path: Path, image: np.ndarray, truth: Any, frame_no: int, t: float) -> bytes | None:
+    def _write_frame(self, path: Path, image: np.ndarray, truth: Any, frame_no: int, t: float,
+                     preview: bool = False, kind: str = "random") -> bytes | None:
         """On a pool thread: encode and write one frame; return its ground-truth row, if any."""
         truth_row = truth_line(truth, frame_no, t) if truth is not None else None
-        data = encode_image(image, self.settings)
+        data = encode_image(image, self.settings, preview=preview, kind=kind)
         try:
             with open(path, "wb") as fh:
                 fh.write(data)

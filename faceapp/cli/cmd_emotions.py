@@ -1,0 +1,129 @@
+"""``faceapp emotions`` (every expression of the FACS table: compute, render and measure on the
+simulated head) and ``faceapp emotion NAME`` (send one to a head)."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from faceapp.cli.common import add_head_options, head_from_args, load, print_json
+from faceapp.hardware.capture import check_image_out
+from faceapp.live.expression_methods import METHODS
+from faceapp.live.expressions import load_table, user_table_path
+from faceapp.util.errors import UserError
+
+
+def _common(p: argparse.ArgumentParser, dataset_required: bool = True) -> None:
+    p.add_argument("--dataset", required=dataset_required, metavar="DIR", help="a recorded dataset with AU features")
+    p.add_argument("--method", choices=METHODS, default="solve",
+                   help="paper: target AUs through an AUs+MLP model; solve (default): bounded least squares "
+                        "on a learned actuators -> AUs map")
+    p.add_argument("--model", metavar="M", help="paper method: a trained AU model file instead of training one")
+    p.add_argument("--intensity", type=float, default=1.0, metavar="X",
+                   help="0 = neutral, 1 = the full expression (default 1)")
+    p.add_argument("--extractor", metavar="NAME", help="which feature file of the dataset (default: dlib68 if present)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the paper method's model (default 0)")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("emotions", help="FACS expressions (six basic emotions) as actuator values; on the "
+                                        "simulated head rendered and measured")
+    _common(p, dataset_required=False)
+    add_head_options(p)
+    p.add_argument("--expression", action="append", metavar="NAME",
+                   help="only this expression or blend (e.g. happy=0.6,surprise=0.4); repeatable")
+    p.add_argument("--out", metavar="DIR", help="write <name>.png, neutral.png and contact_sheet.png here")
+    p.add_argument("--force", action="store_true", help="overwrite images in --out")
+    p.add_argument("--no-render", action="store_true", help="only compute the values")
+    p.add_argument("--save-poses", nargs="?", const="", metavar="PREFIX",
+                   help="save each expression into the head's pose library (as PREFIX + name)")
+    p.add_argument("--list", action="store_true", help="list the expression table and exit")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=run_all)
+
+    q = sub.add_parser("emotion", help="send one FACS expression to a head (through its safety stage)")
+    q.add_argument("name", metavar="NAME", help="an expression of the table, or a blend happy=0.6,surprise=0.4")
+    _common(q)
+    add_head_options(q, required=True)
+    q.add_argument("--port", metavar="URL", help="serial device or pyserial URL (overrides the head file)")
+    q.add_argument("--save-pose", metavar="POSE", help="also save it into the head's pose library as POSE")
+    q.add_argument("--json", action="store_true")
+    q.set_defaults(func=run_one)
+
+
+def _head(args: argparse.Namespace):
+    return head_from_args(args) if (args.head or args.head_file) else None
+
+
+def run_all(args: argparse.Namespace) -> int:
+    from faceapp.live.emotions import can_render, compute_expressions, render_and_measure, save_poses
+
+    table = load_table()
+    if args.list:
+        return _list(table, args.json)
+    if not args.dataset:
+        raise UserError("give --dataset DIR (a recorded dataset with AU features), or --list")
+    reg = load()
+    if args.out and not args.no_render:
+        out = Path(args.out)
+        if out.exists() and not out.is_dir():
+            raise UserError(f"--out {out} is a file; give a folder")
+        if out.is_dir():
+            check_image_out(out / "contact_sheet.png", args.force)
+    run = compute_expressions(args.dataset, args.expression, args.method, _head(args), args.intensity,
+                              args.model, args.extractor, table, seed=args.seed, reg=reg)
+    rendered = not args.no_render and can_render(run.head)
+    if rendered:
+        render_and_measure(run, args.out, reg=reg, overwrite=args.force)
+    elif args.out and not args.no_render:
+        print(f"faceapp: note: head {run.head.name!r} is not simulated; nothing rendered", file=sys.stderr)
+    saved = save_poses(run.head, run.results, args.save_poses) if args.save_poses is not None else []
+    if args.json:
+        print_json({r.name: r.to_dict() for r in run.results})
+        return 0
+    print(f"{run.method} on {run.head.name}, intensity {args.intensity:g} ({args.dataset})")
+    for r in run.results:
+        got = "" if r.au_change is None else f"  rose {len(r.risen)}/{len(r.reachable_aus)}: {' '.join(r.risen) or '-'}"
+        print(f"  {r.name:<10} reachable {' '.join(r.reachable_aus) or '-'}{got}")
+        print("             " + ", ".join(f"{k}={v:.0f}" for k, v in r.values.items()))
+    if run.sheet:
+        print(f"contact sheet: {run.sheet}")
+    if saved:
+        print(f"saved poses: {', '.join(saved)}")
+    return 0
+
+
+def _list(table, as_json: bool) -> int:
+    rows = {n: {"label": e.label, "aus": list(e.aus), "blend": dict(e.blend), "source": e.source}
+            for n, e in table.expressions.items()}
+    if as_json:
+        print_json(rows)
+        return 0
+    for n, e in rows.items():
+        what = " ".join(a for a in e["aus"]) or ", ".join(f"{k} {w:g}" for k, w in e["blend"].items())
+        print(f"{n:<12} {what}   ({e['source']})")
+    print(f"add expressions in {user_table_path()}")
+    return 0
+
+
+def run_one(args: argparse.Namespace) -> int:
+    from faceapp.live.emotions import compute_expressions, save_poses, send_expression
+
+    reg = load()
+    head = head_from_args(args)
+    run = compute_expressions(args.dataset, [args.name], args.method, head, args.intensity, args.model,
+                              args.extractor, seed=args.seed, reg=reg)
+    r = run.results[0]
+    sent = send_expression(head, r.values, port=args.port, reg=reg)
+    if args.save_pose:
+        r.name = args.save_pose
+        save_poses(head, [r])
+    values = {a.name: float(v) for a, v in zip(head.actuators, sent)}
+    if args.json:
+        print_json({"expression": args.name, "head": head.name, "method": run.method,
+                    "intensity": args.intensity, "values": values, "target_aus": r.target_aus,
+                    "reachable_aus": r.reachable_aus, "saved_pose": args.save_pose})
+        return 0
+    print(f"sent {args.name} ({run.method}, intensity {args.intensity:g}) to {head.name}: "
+          + ", ".join(f"{v:g}" for v in sent))
+    return 0

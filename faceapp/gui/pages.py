@@ -1,0 +1,146 @@
+"""The main window's pages and the side bar that switches between them.
+
+``control`` is today's window (camera in the middle, sliders and poses docked beside it); ``record``
+is :class:`~faceapp.gui.record_page.RecordWizard`, ``train`` :class:`~faceapp.gui.train_page.TrainPage`.
+``mirror`` and ``emotions`` come from ``faceapp.gui.mirror_page`` / ``faceapp.gui.emotions_page``
+when those modules exist: each provides ``make_page(window) -> QWidget`` (optionally with
+``shutdown()`` and ``escape() -> bool`` methods); until then a placeholder says so.
+
+On a page other than ``control`` the actuator and pose docks are hidden (and shown again on return);
+the messages dock stays.
+"""
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from PySide6.QtCore import QObject, Qt, QTimer, Signal
+from PySide6.QtGui import QAction, QActionGroup
+from PySide6.QtWidgets import QLabel, QStackedWidget, QToolBar, QWidget
+
+from faceapp.util.errors import UserError
+
+PAGE_NAMES = ("control", "record", "train", "mirror", "emotions")
+TITLES = {"control": "Control", "record": "Record", "train": "Train", "mirror": "Mirror", "emotions": "Emotions"}
+TIPS = {"control": "sliders, poses and the live camera", "record": "record a random-motion dataset",
+        "train": "extract features, analyze, evaluate and train models", "mirror": "mirror a human face live",
+        "emotions": "FACS expressions on the robot"}
+
+
+def placeholder(name: str) -> QWidget:
+    label = QLabel(f"The {TITLES[name]} page is not built yet ({TIPS[name]}).\n"
+                   f"It will come from faceapp.gui.{name}_page.")
+    label.setAlignment(Qt.AlignmentFlag.AlignCenter)
+    label.setObjectName(f"placeholder_{name}")
+    label.setStyleSheet("color: #666; font-size: 14pt;")
+    return label
+
+
+def optional_page(name: str, window: Any) -> QWidget:
+    """``faceapp.gui.<name>_page.make_page(window)``, or a placeholder when that module is absent."""
+    try:
+        module = importlib.import_module(f"faceapp.gui.{name}_page")
+    except ModuleNotFoundError as exc:
+        if exc.name != f"faceapp.gui.{name}_page":
+            raise
+        return placeholder(name)
+    make = getattr(module, "make_page", None)
+    return make(window) if make is not None else placeholder(name)
+
+
+class Pages(QObject):
+    """The stacked pages of a :class:`~faceapp.gui.main_window.MainWindow` and its side bar."""
+
+    changed = Signal(str)
+
+    def __init__(self, window: Any, control: QWidget):
+        super().__init__(window)
+        from faceapp.gui.record_page import RecordWizard
+        from faceapp.gui.train_page import TrainPage
+
+        self.window = window
+        self.stack = QStackedWidget()
+        self.record = RecordWizard(window.session.head, window.reg)
+        self.train = TrainPage(window.reg)
+        self.widgets: dict[str, QWidget] = {"control": control, "record": self.record, "train": self.train}
+        for name in ("mirror", "emotions"):
+            self.widgets[name] = optional_page(name, window)
+        for name in PAGE_NAMES:
+            self.stack.addWidget(self.widgets[name])
+        self.sidebar = QToolBar("Pages")
+        self.sidebar.setObjectName("toolbar_pages")
+        self.sidebar.setMovable(False)
+        self.sidebar.setToolButtonStyle(Qt.ToolButtonStyle.ToolButtonTextOnly)
+        group = QActionGroup(self)
+        self.actions: dict[str, QAction] = {}
+        for i, name in enumerate(PAGE_NAMES):
+            act = QAction(TITLES[name], self)
+            act.setCheckable(True)
+            act.setToolTip(f"{TITLES[name]}: {TIPS[name]} (Ctrl+{i + 1})")
+            act.setShortcut(f"Ctrl+{i + 1}")
+            act.triggered.connect(lambda _c=False, n=name: self.show(n))
+            group.addAction(act)
+            self.sidebar.addAction(act)
+            self.actions[name] = act
+        self.actions["control"].setChecked(True)
+        self.current = "control"
+        self._dock_visible: dict[Any, bool] = {}
+        self.record.open_in_train.connect(self.open_in_train)
+        self.record.release_head = self.release_head
+        self.train.message.connect(window.note)
+
+    def show(self, name: str) -> QWidget:
+        if name not in self.widgets:
+            raise UserError(f"no page {name!r}; pages: {', '.join(PAGE_NAMES)}")
+        if name == self.current:
+            return self.widgets[name]
+        docks = (self.window.actuator_dock, self.window.pose_dock)
+        if self.current == "control":
+            self._dock_visible = {d: d.isVisible() for d in docks}
+            for d in docks:
+                d.hide()
+        elif name == "control":
+            for d in docks:
+                d.setVisible(self._dock_visible.get(d, True))
+        if name != "control":   # the page needs the height more than the messages do
+            QTimer.singleShot(0, lambda: self.window.resizeDocks([self.window.messages_dock], [70],
+                                                                 Qt.Orientation.Vertical))
+        self.current = name
+        self.stack.setCurrentWidget(self.widgets[name])
+        self.actions[name].setChecked(True)
+        self.changed.emit(name)
+        return self.widgets[name]
+
+    def release_head(self, head: Any):
+        """Before a recording opens a head on a port: the Control page lets go of it.  Returns a
+        function the recording's worker thread calls to wait until the port is free (or None)."""
+        w = self.window
+        link = w.session.link
+        if not (link.is_open and w.connection.needs_port()):
+            return None
+        link.close_transport()
+        w.note("info", "the recording takes the head's port: the Control page disconnected (Connect to take it back)")
+
+        def wait_free(timeout: float = 3.0) -> None:
+            import time
+
+            end = time.monotonic() + timeout
+            while link.busy and time.monotonic() < end:
+                time.sleep(0.02)
+        return wait_free
+
+    def open_in_train(self, folder: str) -> None:
+        self.show("train")
+        self.train.set_dataset(folder)
+
+    def escape(self) -> bool:
+        """Esc on the current page (aborting a recording); False when the page has nothing to stop."""
+        page = self.widgets[self.current]
+        fn = getattr(page, "escape", None)
+        return bool(fn()) if callable(fn) else False
+
+    def shutdown(self) -> None:
+        for page in self.widgets.values():
+            fn = getattr(page, "shutdown", None)
+            if callable(fn) and page is not self.widgets["control"]:
+                fn()

@@ -1,0 +1,367 @@
+"""The mirror loop: a human face drives the robot head.
+
+Per frame, each stage a small callable timed on its own (wall time, ``time.perf_counter``):
+
+    frame source -> extract -> align (+ features) -> predict -> smooth -> safety -> send
+
+The frames come from a :class:`~faceapp.live.feed.Feed` (the newest frame of a live camera, never a
+backlog; every frame of a recording, paced on the clock).  Everything that waits asks the loop's
+clock (the transport's), so the same loop runs headless, in tests on a virtual clock and under the
+GUI (which iterates :meth:`MirrorLoop.frames` on a worker thread and shows each :class:`MirrorRow`).
+
+- **Calibration**: when the alignment (or ``--neck``) needs the human's neutral face and none was
+  given, the first ``calibrate_frames`` frames with a face are averaged into it while the robot
+  holds neutral.
+- **Face lost**: the last command is held (and re-sent, so the transport's watchdog stays fed) for
+  ``hold`` seconds, then the head eases to neutral and the smoothing forgets the past; when the face
+  comes back the loop simply goes on (the safety stage ramps the head out of neutral).
+- **End**: the source ends, ``frames`` is reached, ``stop`` is set (Ctrl-C) or the transport fails:
+  the loop eases the head to neutral (not possible when the transport itself failed: then it says
+  so) and :meth:`MirrorLoop.summary` tells why it ended.
+- **safety and send**: every command goes through ``transport.send``, whose safety stage clamps,
+  slew-limits and applies the prevent rules.  The time of the safety stage inside ``send`` is
+  measured apart (``t_safety_ms``), and ``t_send_ms`` is the rest of ``send``.
+"""
+from __future__ import annotations
+
+import statistics
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterator
+
+import numpy as np
+
+from faceapp.data.observation import Observation
+from faceapp.features.descriptors import DESCRIPTORS, descriptor_correlations, descriptors
+from faceapp.hardware.head import Head
+from faceapp.hardware.transport import Transport
+from faceapp.learn.modelfile import Model
+from faceapp.live.alignment import Alignment, Context, NeutralFace
+from faceapp.live.feed import Feed
+from faceapp.live.mirror_files import STAGES, MirrorFiles
+from faceapp.live.mirror_settings import MirrorSettings
+from faceapp.live.neck import NeckLink, neck_links, neck_values
+from faceapp.live.smoothing import make_smoother
+from faceapp.util.clock import Clock
+from faceapp.util.errors import TransportError, UserError
+
+
+@dataclass
+class MirrorRow:
+    """One human frame as the loop handled it."""
+
+    frame: int
+    timestamp: float
+    success: bool
+    state: str                         # calibrating | mirroring | holding | neutral
+    times: dict[str, float | None]     # ms per stage (None: the stage did not run)
+    command: np.ndarray                # what the loop commanded, channel order
+    truth: dict[str, float] | None
+    human: Observation
+    robot: Observation | None = None
+
+
+@dataclass
+class _Acc:
+    """What the summary needs, gathered per row (the rows themselves are not kept)."""
+
+    times: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in STAGES})
+    cmd: list[np.ndarray] = field(default_factory=list)
+    truth: list[np.ndarray] = field(default_factory=list)
+    human_d: list[np.ndarray] = field(default_factory=list)
+    robot_d: list[np.ndarray] = field(default_factory=list)
+    frames: int = 0
+    faces: int = 0
+
+
+def robot_neutral(model: Model) -> NeutralFace | None:
+    raw = model.meta.get("neutral")
+    return NeutralFace.from_dict(raw, source="model file") if raw else None
+
+
+def model_ranges(model: Model) -> tuple[np.ndarray, np.ndarray] | None:
+    r = model.meta.get("feature_ranges")
+    if not r:
+        return None
+    return np.asarray(r["min"], dtype=float), np.asarray(r["max"], dtype=float)
+
+
+class _SafetyTimer:
+    """Measures the time this thread spends in the transport's safety stage (``command``/``step``)."""
+
+    def __init__(self, transport: Transport):
+        self.ms = 0.0
+        self._thread = threading.get_ident()
+        stage = transport.safety
+        for name in ("command", "step"):
+            setattr(stage, name, self._wrap(getattr(stage, name)))
+
+    def _wrap(self, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def timed(*args: Any, **kw: Any) -> Any:
+            if threading.get_ident() != self._thread:
+                return fn(*args, **kw)
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kw)
+            finally:
+                self.ms += (time.perf_counter() - t0) * 1000.0
+        return timed
+
+
+class MirrorLoop:
+    """One mirror session; see the module docstring.
+
+    ``source`` is a :class:`~faceapp.hardware.camera.FrameSource`; frames may carry
+    ``meta["observation"]`` (an OpenFace CSV row: the extractor is skipped) and
+    ``meta["truth_values"]`` (a simulated person's actuator values).  ``extractor`` may be ``None``
+    when every frame carries its observation.  ``robot_view`` (e.g. the simulated transport's
+    ``observe``) returns the robot's face after each command.  ``files`` receives every row.
+    """
+
+    def __init__(self, model: Model, head: Head, transport: Transport, source: Any, extractor: Any,
+                 settings: MirrorSettings, clock: Clock | None = None, human_neutral: NeutralFace | None = None,
+                 robot_view: Callable[[], Observation | None] | None = None, files: MirrorFiles | None = None,
+                 stop: threading.Event | None = None, feed: Feed | None = None):
+        self.model, self.head, self.transport = model, head, transport
+        self.extractor = extractor
+        self.settings = settings.check()
+        self.clock = clock or transport.clock
+        self.stop = stop or threading.Event()
+        self.files = files
+        self.robot_view = robot_view
+        self.feed = feed or Feed(source, self.clock)
+        missing = [a for a in model.actuators if a not in head.names]
+        if missing:
+            raise UserError(f"head {head.name!r} has no actuator(s) {', '.join(missing)} that the model drives")
+        self._learned = np.array([head.index(a) for a in model.actuators], dtype=np.int64)
+        self._lo = head.mins[self._learned]
+        self._hi = head.maxs[self._learned]
+        self.neck: list[NeckLink] = neck_links(head) if settings.neck else []
+        self._neck_idx = np.array([head.index(n.actuator) for n in self.neck], dtype=np.int64)
+        self.alignment = Alignment(settings.alignment)
+        self.smoother = make_smoother(settings.smoothing, settings.ema_tau, settings.min_cutoff, settings.beta,
+                                      settings.d_cutoff)
+        self.robot_neutral = robot_neutral(model)
+        self.human_neutral = human_neutral
+        self.needs_calibration = (self.alignment.needs_human or bool(self.neck)) and human_neutral is None
+        self._calib: list[Observation] = []
+        self.calibration_frames = 0
+        kind = model._kind   # noqa: SLF001 - which groups the model's features come from
+        self._lengths = "landmarks_3d" in getattr(kind, "groups", ("landmarks_3d",))
+        self._neutral_cmd = head.neutral.copy()
+        self._last_cmd: np.ndarray | None = None
+        self._last_face_t: float | None = None
+        self._eased = True          # the head starts at (or is sent to) neutral
+        self._safety = _SafetyTimer(transport)
+        self._acc = _Acc()
+        self.ended = ""
+        self.error: str | None = None
+        self.eased_at_end = False
+        if not self.needs_calibration:
+            self._start_alignment()
+
+    # -- stages -----------------------------------------------------------------------------------
+    def _start_alignment(self) -> None:
+        self.alignment.start(Context(features=self.model.features, robot=self.robot_neutral,
+                                     human=self.human_neutral, ranges=model_ranges(self.model),
+                                     lengths=self._lengths))
+
+    def _extract(self, frame: Any) -> Observation:
+        obs = frame.meta.get("observation") if getattr(frame, "meta", None) else None
+        if isinstance(obs, Observation):
+            return obs
+        if self.extractor is None:
+            raise UserError("this source gives images but no extractor was chosen")
+        return self.extractor.extract(frame)
+
+    def _predict(self, x: np.ndarray, obs: Observation) -> np.ndarray:
+        y = np.clip(self.model.predict(x), self._lo, self._hi)
+        cmd = self._neutral_cmd.copy()
+        cmd[self._learned] = y
+        if self.neck and np.isfinite(obs.pose_r).all():
+            vals = neck_values(self.neck, obs.pose_r, self.human_neutral.pose_r)
+            cmd[self._neck_idx] = [vals[n.actuator] for n in self.neck]
+        return cmd
+
+    def _send(self, cmd: np.ndarray, times: dict[str, float | None]) -> None:
+        before = self._safety.ms
+        t0 = time.perf_counter()
+        self.transport.send(cmd)
+        total = (time.perf_counter() - t0) * 1000.0
+        safety = self._safety.ms - before
+        times["safety"] = safety
+        times["send"] = max(total - safety, 0.0)
+
+    def _ease(self) -> None:
+        self.transport.ease_to_neutral()
+        self._eased = True
+        self.smoother.reset()
+
+    # -- the loop ---------------------------------------------------------------------------------
+    def frames(self) -> Iterator[MirrorRow]:
+        """Run the session, yielding each processed frame; ends (easing the head to neutral) when
+        the source ends, ``frames`` is reached, :attr:`stop` is set or the transport fails."""
+        self.feed.start()
+        try:
+            self.transport.arm_watchdog(True)
+            self.transport.send(self._neutral_cmd)
+            n = 0
+            while True:
+                if self.stop.is_set():
+                    self.ended = "stopped"
+                    break
+                if self.settings.frames and n >= self.settings.frames:
+                    self.ended = "frames"
+                    break
+                frame = self.feed.next()
+                if frame is None:
+                    self.ended = "source ended"
+                    if self.feed.error is not None:
+                        self.ended = "source failed"
+                        self.error = f"{type(self.feed.error).__name__}: {self.feed.error}"
+                    break
+                row = self._process(frame)
+                n += 1
+                self._record(row)
+                yield row
+                if self.transport.error is not None:
+                    raise self.transport.error
+        except TransportError as exc:
+            self.ended = "transport failed"
+            self.error = str(exc)
+        finally:
+            self.feed.close()
+            self._finish()
+
+    def run(self, on_row: Callable[[MirrorRow], None] | None = None) -> dict[str, Any]:
+        """Run to the end; returns :meth:`summary`."""
+        for row in self.frames():
+            if on_row is not None:
+                on_row(row)
+        return self.summary()
+
+    def _process(self, frame: Any) -> MirrorRow:
+        times: dict[str, float | None] = {s: None for s in STAGES}
+        t_all = time.perf_counter()
+        t0 = time.perf_counter()
+        obs = self._extract(frame)
+        times["extract"] = (time.perf_counter() - t0) * 1000.0
+        now = float(frame.t)
+        truth = frame.meta.get("truth_values") if getattr(frame, "meta", None) else None
+        face = bool(obs.success)
+        if self.needs_calibration:
+            state = "calibrating"
+            if face:
+                self._calib.append(obs)
+            if len(self._calib) >= self.settings.calibrate_frames:
+                self.human_neutral = NeutralFace.from_observations(self._calib)
+                self.calibration_frames = len(self._calib)
+                self._calib = []
+                self.needs_calibration = False
+                self._start_alignment()
+            cmd = self._neutral_cmd.copy()
+            self._send(cmd, times)
+        else:
+            cmd = None
+            if face:
+                t0 = time.perf_counter()
+                x = self.alignment.features(self.model.features(self.alignment.observation(obs)))
+                times["align"] = (time.perf_counter() - t0) * 1000.0
+                if np.isfinite(x).all():
+                    t0 = time.perf_counter()
+                    raw = self._predict(x, obs)
+                    times["predict"] = (time.perf_counter() - t0) * 1000.0
+                    t0 = time.perf_counter()
+                    cmd = self.smoother(raw, now)
+                    times["smooth"] = (time.perf_counter() - t0) * 1000.0
+            if cmd is not None:
+                state = "mirroring"
+                self._last_cmd, self._last_face_t, self._eased = cmd, now, False
+                self._send(cmd, times)
+            elif not self._eased and self._last_face_t is not None and now - self._last_face_t <= self.settings.hold:
+                state = "holding"
+                cmd = self._last_cmd
+                self._send(cmd, times)
+            else:
+                state = "neutral"
+                if not self._eased:
+                    self._ease()
+                cmd = self._neutral_cmd.copy()
+        done = [v for k, v in times.items() if v is not None and k != "total"]
+        times["total"] = sum(done) if done else (time.perf_counter() - t_all) * 1000.0
+        robot = self.robot_view() if self.robot_view is not None else None
+        return MirrorRow(int(getattr(frame, "index", 0)), now, face, state, times, np.asarray(cmd, dtype=float),
+                         dict(truth) if truth else None, obs, robot)
+
+    def _record(self, row: MirrorRow) -> None:
+        acc = self._acc
+        acc.frames += 1
+        acc.faces += int(row.success)
+        for s, v in row.times.items():
+            if v is not None:
+                acc.times[s].append(v)
+        # every alignment is scored on the same frames: those after the first calibrate_frames
+        if acc.frames > self.settings.calibrate_frames and row.state != "calibrating" and row.truth is not None:
+            names = self._scored_names()
+            acc.cmd.append(row.command[[self.head.index(a) for a in names]])
+            acc.truth.append(np.array([row.truth.get(a, np.nan) for a in names], dtype=float))
+        if row.robot is not None:
+            acc.human_d.append(descriptors([row.human])[0])
+            acc.robot_d.append(descriptors([row.robot])[0])
+        if self.files is not None:
+            self.files.write(row.frame, row.timestamp, row.success, row.times, row.command, row.truth, row.human,
+                             row.robot)
+
+    def _scored_names(self) -> list[str]:
+        return list(self.model.actuators) + [n.actuator for n in self.neck]
+
+    def _finish(self) -> None:
+        if self.ended == "transport failed":
+            self.eased_at_end = False
+            return
+        try:
+            self._ease()
+            self.transport.wait_settled()
+            self.eased_at_end = True
+        except TransportError as exc:
+            self.error = self.error or str(exc)
+            self.eased_at_end = False
+
+    # -- results ----------------------------------------------------------------------------------
+    def summary(self) -> dict[str, Any]:
+        acc = self._acc
+        out: dict[str, Any] = {
+            "frames": acc.frames, "frames_with_face": acc.faces, "calibration_frames": self.calibration_frames,
+            "ended": self.ended or "running", "error": self.error, "eased_to_neutral": self.eased_at_end,
+            "alignment": self.alignment.name, "alignment_state": self.alignment.state() if self.alignment.started
+            else {}, "smoothing": self.smoother.name, "neck": bool(self.neck),
+            "dropped_frames": self.feed.dropped,
+            "latency_ms": {s: _stats(v) for s, v in acc.times.items()},
+        }
+        if acc.truth:
+            names = self._scored_names()
+            c, t = np.array(acc.cmd), np.array(acc.truth)
+            ok = np.isfinite(t).all(axis=1)
+            c, t = c[ok], t[ok]
+            if len(t):
+                rmse = np.sqrt(((c - t) ** 2).mean(axis=0))
+                base = np.sqrt(((t - t.mean(axis=0)) ** 2).mean(axis=0))
+                out["rmse"] = {a: round(float(v), 3) for a, v in zip(names, rmse)}
+                out["rmse_mean"] = round(float(rmse.mean()), 3)
+                out["baseline_rmse"] = {a: round(float(v), 3) for a, v in zip(names, base)}
+                out["baseline_rmse_mean"] = round(float(base.mean()), 3)
+                out["rmse_frames"] = int(len(t))
+        if acc.robot_d:
+            corr = descriptor_correlations(np.array(acc.human_d), np.array(acc.robot_d))
+            out["descriptor_r"] = {k: round(v, 4) for k, v in corr.items()}
+            out["descriptors"] = list(DESCRIPTORS)
+        return out
+
+
+def _stats(values: list[float]) -> dict[str, float | None]:
+    if not values:
+        return {"median": None, "p95": None, "n": 0}
+    arr = np.asarray(values)
+    return {"median": round(float(statistics.median(values)), 4), "p95": round(float(np.percentile(arr, 95)), 4),
+            "n": int(arr.size)}

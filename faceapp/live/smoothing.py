@@ -1,0 +1,109 @@
+"""Smoothing of the mirror's commands: ``none``, ``ema`` and ``one-euro``.
+
+Each filter takes one actuator vector per frame with the frame's time (seconds on the loop's clock),
+so the same filter behaves alike at 15 and at 60 fps, and :meth:`Smoother.reset` forgets the past
+(the face was lost and the head eased to neutral: the next face starts afresh).
+
+``ema``
+    exponential moving average with time constant ``tau``: ``alpha = 1 - exp(-dt / tau)``.
+``one-euro``
+    the 1-euro filter (Casiez, Roussel & Vogel, "1 Euro Filter: A Simple Speed-based Low-pass Filter
+    for Noisy Input in Interactive Systems", CHI 2012): an EMA whose cutoff frequency rises with the
+    (itself low-passed) speed, ``fc = min_cutoff + beta * |dx/dt|``, so a still face is steady (the
+    cutoff stays at ``min_cutoff``) and a fast one does not lag.  Defaults for actuator values on
+    0-255 at 15-30 fps: ``min_cutoff`` 1.5 Hz (a held expression wobbles less than a unit), ``beta``
+    0.01 per unit/s (a full-range move over 0.2 s, ~1300 units/s, opens the cutoff to ~14 Hz, a lag
+    of about 10 ms), ``d_cutoff`` 1 Hz for the speed estimate, as in the paper.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class Smoother:
+    """Interface: ``__call__(values, t) -> values``; ``reset()``."""
+
+    name = "none"
+
+    def __call__(self, values: np.ndarray, t: float) -> np.ndarray:
+        return np.asarray(values, dtype=float)
+
+    def reset(self) -> None:
+        pass
+
+
+class Ema(Smoother):
+    name = "ema"
+
+    def __init__(self, tau: float = 0.1):
+        if not tau > 0:
+            raise ValueError("ema: tau must be > 0")
+        self.tau = float(tau)
+        self.reset()
+
+    def reset(self) -> None:
+        self._y: np.ndarray | None = None
+        self._t = 0.0
+
+    def __call__(self, values: np.ndarray, t: float) -> np.ndarray:
+        x = np.asarray(values, dtype=float)
+        if self._y is None:
+            self._y, self._t = x.copy(), t
+            return x.copy()
+        dt = max(t - self._t, 0.0)
+        alpha = 1.0 - math.exp(-dt / self.tau)
+        self._y = self._y + alpha * (x - self._y)
+        self._t = t
+        return self._y.copy()
+
+
+def _alpha(cutoff: np.ndarray | float, dt: float) -> np.ndarray | float:
+    """Smoothing factor of a first-order low-pass at ``cutoff`` Hz for a step of ``dt`` s."""
+    tau = 1.0 / (2.0 * math.pi * np.asarray(cutoff))
+    return 1.0 / (1.0 + tau / dt)
+
+
+class OneEuro(Smoother):
+    name = "one-euro"
+
+    def __init__(self, min_cutoff: float = 1.5, beta: float = 0.01, d_cutoff: float = 1.0):
+        if not (min_cutoff > 0 and d_cutoff > 0 and beta >= 0):
+            raise ValueError("one-euro: min_cutoff and d_cutoff must be > 0, beta >= 0")
+        self.min_cutoff, self.beta, self.d_cutoff = float(min_cutoff), float(beta), float(d_cutoff)
+        self.reset()
+
+    def reset(self) -> None:
+        self._x: np.ndarray | None = None
+        self._dx: np.ndarray | None = None
+        self._t = 0.0
+
+    def __call__(self, values: np.ndarray, t: float) -> np.ndarray:
+        x = np.asarray(values, dtype=float)
+        if self._x is None:
+            self._x, self._dx, self._t = x.copy(), np.zeros_like(x), t
+            return x.copy()
+        dt = t - self._t
+        if dt <= 0:                       # the same instant again: nothing new to filter
+            return self._x.copy()
+        dx = (x - self._x) / dt
+        self._dx = self._dx + _alpha(self.d_cutoff, dt) * (dx - self._dx)
+        cutoff = self.min_cutoff + self.beta * np.abs(self._dx)
+        self._x = self._x + _alpha(cutoff, dt) * (x - self._x)
+        self._t = t
+        return self._x.copy()
+
+
+SMOOTHERS = ("none", "ema", "one-euro")
+
+
+def make_smoother(name: str, ema_tau: float = 0.1, min_cutoff: float = 1.5, beta: float = 0.01,
+                  d_cutoff: float = 1.0) -> Smoother:
+    if name == "none":
+        return Smoother()
+    if name == "ema":
+        return Ema(ema_tau)
+    if name == "one-euro":
+        return OneEuro(min_cutoff, beta, d_cutoff)
+    raise ValueError(f"unknown smoothing {name!r}; known: {', '.join(SMOOTHERS)}")

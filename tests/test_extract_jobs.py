@@ -1,0 +1,169 @@
+"""``faceapp extract --jobs N``: chunks cut at hold boundaries, the same file for every N, resumes
+that give the same file as one run."""
+from __future__ import annotations
+
+import shutil
+import threading
+
+import numpy as np
+import pytest
+
+from faceapp.data.dataset import FEATURES_DIR
+from faceapp.features.extraction import extract_dataset, plan_chunks
+CHUNK = 6  # rows per chunk in these tests: the 24-row dataset makes 4 chunks of two 3-frame holds
+
+
+def make_dataset(folder, rows: int):
+    """Sim frames in holds of three (neutral, random, neutral, ...), one pose per hold."""
+    import cv2
+
+    from faceapp.data.dataset import FRAMES_DIR, SAMPLES_FILE, format_sample_row, frame_name, samples_header, write_meta
+    from faceapp.plugins import registries
+
+    reg = registries()
+    head = reg.heads.get("simulated")
+    transport = reg.transports.get("sim").open(head)
+    cam = reg.frame_sources.get("sim").open("sim", head=head, transport=transport)
+    (folder / FRAMES_DIR).mkdir(parents=True)
+    rng = np.random.default_rng(3)
+    lines = [",".join(samples_header(head.names)) + "\n"]
+    values = head.neutral.astype(float)
+    for r in range(rows):
+        step, kind = r // 3, ("neutral" if (r // 3) % 2 == 0 else "random")
+        if r % 3 == 0:
+            values = head.neutral.astype(float).copy()
+            if kind == "random":
+                for a in head.learned:
+                    values[head.index(a.name)] = float(rng.integers(0, 256))
+            transport.send_now(values)
+            transport.clock.sleep(head.settle)
+            cam.flush()
+        name = frame_name(r, "jpg")
+        cv2.imwrite(str(folder / FRAMES_DIR / name), cam.read().image, [cv2.IMWRITE_JPEG_QUALITY, 55])
+        lines.append(format_sample_row(step, kind, r % 3, r / 30, values, name))
+    (folder / SAMPLES_FILE).write_text("".join(lines))
+    write_meta(folder, {"format": 1, "status": "complete", "head": head.to_dict(), "protocol": {}, "seed": 0})
+    cam.close()
+    transport.close()
+    return folder
+
+
+@pytest.fixture(scope="module")
+def template(tmp_path_factory):
+    return make_dataset(tmp_path_factory.mktemp("jobs") / "d", rows=24)
+
+
+@pytest.fixture
+def dataset(template, tmp_path):
+    dst = tmp_path / "d"
+    shutil.copytree(template, dst)
+    return dst
+
+
+def _features(ds):
+    return (ds / FEATURES_DIR / "dlib68.csv").read_bytes()
+
+
+def test_chunks_cut_at_hold_boundaries_and_do_not_depend_on_the_rest():
+    step = np.array([0, 0, 0, 1, 2, 2, 2, 3, 4, 4, 4, 4, 5])
+    assert plan_chunks(step, 4) == [(0, 4), (4, 8), (8, 12), (12, 13)]
+    assert plan_chunks(step, 6) == [(0, 7), (7, 13)]
+    assert plan_chunks(step, 1) == [(0, 3), (3, 4), (4, 7), (7, 8), (8, 12), (12, 13)]
+    assert plan_chunks(step, 100) == [(0, 13)]
+    # a prefix is cut where the whole is (what a resumed or following extraction relies on)
+    assert plan_chunks(step[:9], 4)[:2] == plan_chunks(step, 4)[:2]
+    assert plan_chunks(np.array([], dtype=int)) == []
+
+
+def test_jobs_1_and_2_write_the_same_bytes(dataset, tmp_path):
+    other = tmp_path / "e"
+    shutil.copytree(dataset, other)
+    seen: list[tuple[int, int]] = []
+    r1 = extract_dataset(dataset, "dlib68", progress=False, jobs=1, chunk_rows=CHUNK)
+    r2 = extract_dataset(other, "dlib68", progress=False, jobs=2, chunk_rows=CHUNK,
+                         on_progress=lambda d, t: seen.append((d, t)))
+    assert (r1.jobs, r2.jobs, r1.chunks, r2.chunks) == (1, 2, 4, 4)
+    assert r1.complete and r2.complete and r1.faces == r2.faces > 0
+    assert _features(dataset) == _features(other)
+    # progress counts rows of the whole dataset, summed over the workers
+    assert all(t == 24 for _, t in seen) and seen[-1] == (24, 24)
+    assert [d for d, _ in seen] == sorted(d for d, _ in seen)
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_resume_inside_a_chunk_gives_the_same_file(dataset, tmp_path, jobs):
+    extract_dataset(dataset, "dlib68", progress=False, jobs=1, chunk_rows=CHUNK)
+    full = _features(dataset)
+    lines = full.split(b"\n")
+    path = dataset / FEATURES_DIR / "dlib68.csv"
+    path.write_bytes(b"\n".join(lines[:15]) + b"\n" + lines[15][:30])  # 14 rows + half a line: killed
+    res = extract_dataset(dataset, "dlib68", progress=False, jobs=jobs, chunk_rows=CHUNK)
+    assert res.rows_before == 14 and res.written == 10 and res.complete
+    assert _features(dataset) == full
+
+
+def test_a_stopped_parallel_run_keeps_whole_rows_in_order_and_resumes(dataset, tmp_path):
+    ref = tmp_path / "ref"
+    shutil.copytree(dataset, ref)
+    extract_dataset(ref, "dlib68", progress=False, jobs=1, chunk_rows=CHUNK)
+    stop = threading.Event()
+
+    def progress(done: int, total: int) -> None:
+        if done >= 6:
+            stop.set()
+
+    res = extract_dataset(dataset, "dlib68", progress=False, jobs=2, chunk_rows=CHUNK, on_progress=progress,
+                          stop=stop)
+    path = dataset / FEATURES_DIR / "dlib68.csv"
+    kept = path.read_bytes()
+    assert _features(ref).startswith(kept)           # a prefix of the full file, whole rows
+    if res.stopped:
+        res = extract_dataset(dataset, "dlib68", progress=False, jobs=1, chunk_rows=CHUNK)
+    assert res.complete and _features(dataset) == _features(ref)
+
+
+def test_cli_jobs(dataset, capsys):
+    from faceapp.cli import main
+
+    assert main(["extract", str(dataset), "--jobs", "2", "--quiet", "--json"]) == 0
+    assert '"jobs": 1' in capsys.readouterr().out   # 24 rows are one chunk of the default size
+    assert main(["extract", str(dataset), "--jobs", "0", "--quiet"]) == 2
+    assert "at least 1" in capsys.readouterr().err
+
+
+def test_following_a_growing_recording_then_finishing_gives_the_same_file(dataset, tmp_path):
+    """What ``faceapp demo`` does: extract closed chunks while samples.csv grows, then the rest."""
+    import time
+
+    from faceapp.features.extraction import follow_recording
+
+    ref = tmp_path / "ref"
+    shutil.copytree(dataset, ref)
+    extract_dataset(ref, "dlib68", progress=False, jobs=1, chunk_rows=CHUNK)
+    samples = dataset / "samples.csv"
+    lines = samples.read_text().splitlines(keepends=True)
+    samples.write_text("".join(lines[:4]))        # header + 3 rows: the recording has just begun
+    growing = threading.Event()
+    growing.set()
+
+    def record() -> None:
+        for k in range(4, len(lines)):
+            time.sleep(0.05)
+            with open(samples, "a") as fh:
+                fh.write(lines[k])
+        feats = dataset / FEATURES_DIR / "dlib68.csv"
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:          # "record" until the closed chunks are written
+            if feats.exists() and feats.read_bytes().count(b"\n") >= 19:
+                break
+            time.sleep(0.05)
+        growing.clear()
+
+    writer = threading.Thread(target=record)
+    writer.start()
+    rows = follow_recording(dataset, "dlib68", growing.is_set, jobs=1, chunk_rows=CHUNK, poll=0.05)
+    writer.join()
+    assert rows == 18                               # chunks 0-2 are closed; the last one may still grow
+    res = extract_dataset(dataset, "dlib68", progress=False, jobs=2, chunk_rows=CHUNK)
+    assert res.rows_before == 18 and res.complete
+    assert _features(dataset) == _features(ref)
