@@ -28,12 +28,12 @@ from faceapp.data.dataset import (FEATURES_DIR, FORMAT, FRAMES_DIR, META_FILE, S
                                   write_meta)
 from faceapp.data.record.folder import (check_new_folder, folder_bytes, lock_folder, make_folder, now_iso,
                                         oserror_message, remove_created)
-from faceapp.data.record.resume import check_same_head, repair
+from faceapp.data.record.resume import check_same_head, open_resumable, repair
 from faceapp.data.record.settings import RecordSettings
 from faceapp.data.record.writer import TRUTH_EXTRACTOR, RowWriter, truth_path
 from faceapp.data.schedule import Schedule, estimate_seconds, make_schedule
 from faceapp.hardware.camera import FrameSource
-from faceapp.hardware.head import Head, head_from_dict
+from faceapp.hardware.head import Head
 from faceapp.hardware.transport import Transport
 from faceapp.util.errors import UserError
 
@@ -168,13 +168,7 @@ class Recording:
     def resume(cls, out: str | Path, head: Head | None = None) -> "Recording":
         """Reopen an interrupted dataset, repaired so that it ends with whole, consistent rows."""
         out = Path(out)
-        if not out.is_dir():
-            raise UserError(f"cannot resume: {out} is not a dataset folder (it does not exist)")
-        meta = read_meta(out)
-        if meta["status"] == "complete":
-            raise UserError(f"{out} is already complete ({meta.get('counts', {}).get('rows', '?')} rows); "
-                            "nothing to resume")
-        stored = head_from_dict(meta["head"], source=str(out / META_FILE))
+        meta, stored = open_resumable(out)
         if head is not None:
             check_same_head(stored, head, out)
         settings = RecordSettings.from_meta(meta)

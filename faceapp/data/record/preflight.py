@@ -18,13 +18,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-from faceapp.data.dataset import META_FILE, read_meta
 from faceapp.data.record.folder import check_new_folder
 from faceapp.data.record.loop import Recording, RecordResult
-from faceapp.data.record.resume import check_same_head
+from faceapp.data.record.resume import check_same_head, open_resumable
 from faceapp.data.record.settings import RECORD_PARAMS, RecordSettings
 from faceapp.hardware.camera import FrameSource
-from faceapp.hardware.head import Head, head_from_dict
+from faceapp.hardware.head import Head
 from faceapp.hardware.rig import default_camera, open_camera, open_transport
 from faceapp.hardware.transport import Transport
 from faceapp.plugins import Registries, registries
@@ -73,13 +72,7 @@ def plan_recording(request: RecordRequest, reg: Registries | None = None) -> Rec
         settings = RecordSettings.from_values(request.params, request.head)
         return RecordPlan(out=out, resume=False, head=request.head, settings=settings,
                           camera_spec=request.camera or default_camera(request.head))
-    if not out.is_dir():
-        raise UserError(f"cannot resume: {out} is not a dataset folder (it does not exist)")
-    meta = read_meta(out)
-    if meta["status"] == "complete":
-        raise UserError(f"{out} is already complete ({meta.get('counts', {}).get('rows', '?')} rows); "
-                        "nothing to resume")
-    stored = head_from_dict(meta["head"], source=str(out / META_FILE))
+    meta, stored = open_resumable(out)
     head = request.head or registered_head(stored, reg)
     check_same_head(stored, head, out)
     settings = RecordSettings.from_meta(meta)

@@ -17,10 +17,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from faceapp.data.dataset import FEATURES_DIR, FRAMES_DIR, SAMPLES_FILE, frame_name, read_samples, samples_header
+from faceapp.data.dataset import (FEATURES_DIR, FRAMES_DIR, META_FILE, SAMPLES_FILE, frame_name, read_meta, read_samples,
+                                  samples_header)
 from faceapp.data.record.writer import line_offsets, truncate, truth_header, truth_path
 from faceapp.data.schedule import Schedule
-from faceapp.hardware.head import Head
+from faceapp.hardware.head import Head, head_from_dict
 from faceapp.util.errors import UserError
 
 
@@ -242,3 +243,15 @@ def expected_rows(schedule: Schedule, rows: int, ext: str) -> dict[str, np.ndarr
     return {"step": np.array(step, dtype=np.int64), "kind": np.array(kind, dtype="<U7"),
             "index": np.array(index, dtype=np.int64),
             "values": np.array(values, dtype=float).reshape(n, len(schedule.head)), "frame": np.array(frame)}
+
+
+def open_resumable(out: Path) -> tuple[dict[str, Any], Head]:
+    """The metadata and stored head of an unfinished dataset: what both the pre-flight and the
+    recorder check before resuming (a missing folder or a complete dataset is refused)."""
+    if not out.is_dir():
+        raise UserError(f"cannot resume: {out} is not a dataset folder (it does not exist)")
+    meta = read_meta(out)
+    if meta["status"] == "complete":
+        raise UserError(f"{out} is already complete ({meta.get('counts', {}).get('rows', '?')} rows); "
+                        "nothing to resume")
+    return meta, head_from_dict(meta["head"], source=str(out / META_FILE))
