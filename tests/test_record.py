@@ -145,6 +145,43 @@ def test_default_frames_random_holds_finer_interpolation_as_previews(head, tmp_p
     assert [p is None for p in paths] == [k == "interp" for k in s.kind]
 
 
+def test_interp_frames_none_keeps_rows_without_files_and_resumes(head, tmp_path):
+    """``--interp-frames none`` (the demo's choice): interpolation rows keep their values and time
+    but no frame file; holds are filmed as before; a resume stopped inside the interpolation
+    continues to the same dataset as an uninterrupted run; extraction skips those rows."""
+    import threading
+
+    from faceapp.features.extraction import _frame_paths
+
+    full = tmp_path / "full"
+    record(head, full, n=3, seed=5, interp_frames="none")
+    ds = Dataset.open(full)
+    s = ds.samples()
+    assert ds.meta["frames"]["interp"] == "none"
+    interp = s.kind == "interp"
+    assert interp.any() and all(f == "" for f in s.frame[interp]) and all(f for f in s.frame[~interp])
+    files = sorted(p.name for p in (full / "frames").iterdir())
+    assert files == sorted(s.frame[~interp].tolist())
+    r = s.rows("random")[0]
+    np.testing.assert_array_equal(filmed_values(ds.frame_path(s.frame[r]), len(head)), s.values[r])
+    assert [p is None for p in _frame_paths(ds)] == interp.tolist()
+
+    part = tmp_path / "part"
+    t, c = rig(head)
+    rec = Recording.create(part, head, settings(3, seed=5, interp_frames="none"), camera={"spec": "pose"})
+    first_interp = int(np.flatnonzero(interp)[0])
+    stop = threading.Event()
+    res = rec.run(t, c, stop=stop, on_progress=lambda done, total: stop.set() if done > first_interp else None)
+    assert res.status == "aborted" and res.rows < res.total
+    rec2 = Recording.resume(part, head)
+    assert rec2.rows_done == res.rows
+    assert rec2.run(*rig(head)).status == "complete"
+    b = Dataset.open(part).samples()
+    assert b.frame.tolist() == s.frame.tolist()
+    np.testing.assert_array_equal(b.values, s.values)
+    assert sorted(p.name for p in (part / "frames").iterdir()) == files
+
+
 def test_stop_then_resume_equals_uninterrupted(head, tmp_path):
     full = tmp_path / "full"
     record(head, full, n=3, seed=7)

@@ -132,3 +132,24 @@ def test_close_then_read_is_an_error(head):
     camera.close()
     with pytest.raises(UserError):
         camera.read()
+
+
+def test_grab_gives_the_frame_read_would_without_rendering_it(head):
+    """``grab()`` (a recording that keeps no interpolation pixels) takes the same time, index and
+    ground truth as ``read()``, and leaves the next read's frame unchanged."""
+    pose = _jaw(head, 200)
+    frames = {}
+    for how in ("read", "grab"):
+        transport = open_sim(head)
+        camera = SimCamera(transport.world)
+        transport.send_now(pose)
+        transport.clock.sleep(0.5)
+        first = getattr(camera, how)()
+        frames[how] = (first, camera.read())
+    (r, r_next), (g, g_next) = frames["read"], frames["grab"]
+    assert g.image is None and r.image is not None
+    assert (g.t, g.index) == (r.t, r.index)
+    np.testing.assert_array_equal(g.truth.landmarks_2d, r.truth.landmarks_2d)
+    np.testing.assert_array_equal(g.truth.aus, r.truth.aus)
+    assert r.truth.landmarks_2d[8, 1] > load_face().landmarks[8, 1] + 5   # the jaw moved: not a neutral frame
+    np.testing.assert_array_equal(g_next.image, r_next.image)

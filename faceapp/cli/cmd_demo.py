@@ -25,6 +25,7 @@ import sys
 import time
 from pathlib import Path
 
+from faceapp.util.cores import opencv_threads
 from faceapp.util.errors import UserError
 from faceapp.util.progress import format_duration
 from faceapp.cli import cmd_learn
@@ -170,16 +171,16 @@ def _run(args: argparse.Namespace):
             _stage(1, f"recording: reusing the complete recording in {dataset}")
         else:
             _stage(1, f"recording: resuming {dataset}")
-            with follower:
+            with follower, opencv_threads(1):
                 code = cli_main(["record", "--out", str(dataset), "--resume"])
             if code:
                 return code
     else:
         _stage(1, f"recording {args.random_frames} random poses on the simulated head into {dataset} "
                   f"(extracting {EXTRACTOR} features beside it)")
-        with follower:
+        with follower, opencv_threads(1):
             code = cli_main(["record", "--head", HEAD, "--out", str(dataset), "--random-frames",
-                             str(args.random_frames), "--seed", str(args.seed)])
+                             str(args.random_frames), "--seed", str(args.seed), "--interp-frames", "none"])
         if code:
             return code
     timings["record"] = time.perf_counter() - t

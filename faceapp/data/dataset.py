@@ -321,7 +321,9 @@ def read_samples(path: Path, names: Sequence[str], head: Head | None = None) -> 
             raise UserError(f"{path}, line {line}: {exc}") from None
         if row[1] not in KINDS:
             raise UserError(f"{path}, line {line}: kind must be one of {', '.join(KINDS)}, got {row[1]!r}")
-        if not _plain_file_name(row[-1]):
+        if not row[-1] and row[1] == "interp":
+            pass  # an interpolation frame recorded without pixels (--interp-frames none)
+        elif not _plain_file_name(row[-1]):
             raise UserError(f"{path}, line {line}: frame {row[-1]!r} is not a file name in {FRAMES_DIR}/")
         kind.append(row[1])
         frame.append(row[-1])

@@ -147,10 +147,11 @@ def plan_chunks(step: np.ndarray, chunk_rows: int = CHUNK_ROWS) -> list[tuple[in
 
 def _frame_paths(ds: Dataset) -> list[Path | None]:
     """Each row's frame file, ``None`` where the row keeps no frame to extract from: an
-    interpolation frame kept only as a preview (``dataset.json`` ``frames.interp = "preview"``)."""
+    interpolation frame kept only as a preview (``dataset.json`` ``frames.interp = "preview"``) or
+    not at all (``"none"``: an empty frame name)."""
     s = ds.samples()
     preview = (ds.meta.get("frames") or {}).get("interp") == "preview"
-    return [None if preview and kind == "interp" else ds.frame_path(str(name))
+    return [None if (preview and kind == "interp") or not name else ds.frame_path(str(name))
             for name, kind in zip(s.frame, s.kind)]
 
 
@@ -368,6 +369,9 @@ def _init_worker(progress_queue: Any, stop_event: Any) -> None:
     global _worker_queue, _worker_stop
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the parent handles Ctrl-C and tells us to stop
     _worker_queue, _worker_stop = progress_queue, stop_event
+    import cv2
+
+    cv2.setNumThreads(1)   # one of ``jobs`` processes sized to the cores: no thread pool inside each
 
 
 def run_chunk(job: ChunkJob) -> ChunkResult:

@@ -37,9 +37,10 @@ def webcam_index(spec: str) -> int | None:
 
 @dataclass
 class Frame:
-    """One image (BGR uint8, row-major, like OpenCV) and when it was taken."""
+    """One image (BGR uint8, row-major, like OpenCV) and when it was taken; ``image`` is ``None``
+    for a frame taken with :meth:`FrameSource.grab`."""
 
-    image: np.ndarray
+    image: np.ndarray | None
     t: float = 0.0
     index: int = 0
     truth: Any = None
@@ -49,7 +50,10 @@ class Frame:
 class FrameSource:
     """Interface of a camera.
 
-    ``read()`` returns the next :class:`Frame` or ``None`` at the end of a file/folder.  ``flush()``
+    ``read()`` returns the next :class:`Frame` or ``None`` at the end of a file/folder.  ``grab()``
+    takes the next frame like ``read()`` but without its pixels (``image`` is ``None``): a recorder
+    calls it for frames whose pixels it will not keep, and a source that can skip making them
+    overrides it (the simulator does not render them; a driver need not decode them).  ``flush()``
     drops frames a driver has buffered, so that the next ``read()`` shows the present (a recorder
     calls it after the settle time).  ``clock`` is the time base the frames are stamped with.
     """
@@ -61,6 +65,13 @@ class FrameSource:
 
     def read(self) -> Frame | None:
         raise NotImplementedError
+
+    def grab(self) -> Frame | None:
+        """The next frame without its pixels (same time, index, truth and meta as ``read()``)."""
+        frame = self.read()
+        if frame is not None:
+            frame.image = None
+        return frame
 
     def flush(self) -> None:
         pass

@@ -39,7 +39,7 @@ from faceapp.hardware.transport import Transport
 
 from .deform import shared_deformer
 from .params import CAMERA
-from .render import Renderer
+from .render import Renderer, geometry_only
 from .world import SimWorld
 
 OPTIONS: dict[str, tuple[type, str]] = {
@@ -120,6 +120,14 @@ class SimCamera(FrameSource):
 
     # -- FrameSource --------------------------------------------------------------------------------
     def read(self) -> Frame:
+        return self._frame(pixels=True)
+
+    def grab(self) -> Frame:
+        """The next frame's time and ground truth, not rendered (a recording that keeps no pixels
+        of interpolation frames skips the render, the most expensive part of a frame)."""
+        return self._frame(pixels=False)
+
+    def _frame(self, pixels: bool) -> Frame:
         if self.closed:
             raise UserError("sim camera: read() after close()")
         now = self.clock.now()
@@ -128,7 +136,10 @@ class SimCamera(FrameSource):
             now = self.clock.now()
         t = self._take(now)
         ch = self.world.channels(t)
-        image, geo = self.renderer.render(ch, t=t, frame_index=self._index)
+        if pixels:
+            image, geo = self.renderer.render(ch, t=t, frame_index=self._index)
+        else:
+            image, geo = None, geometry_only(self.renderer.deformer, ch, self.renderer.cam)
         truth = self.world.observation(ch, geo, t, frame=self._index)
         frame = Frame(image=image, t=t, index=self._index, truth=truth,
                       meta={"camera": "sim", "seed": self.world.seed})

@@ -70,6 +70,10 @@ class Renderer:
         self._out = np.empty_like(self.base)            # the warped frame before sensor effects
         self._kernel = np.ones((3, 3), np.uint8)
         self._pad = np.empty((deformer.gh + 2, deformer.gw + 2, 2), np.float32)   # see _upsample
+        # the full-resolution map; only the moving block of a frame is filled (and read) each time
+        self._full = np.empty((camera.height, camera.width, 2), np.float32)
+        if camera.height != deformer.gh * deformer.p.grid_step or camera.width != deformer.gw * deformer.p.grid_step:
+            raise ValueError("the sim camera's frame must be a whole number of grid cells")
 
     # -- public -----------------------------------------------------------------------------------
     def render(self, ch: np.ndarray, t: float = 0.0, frame_index: int = 0,
@@ -80,9 +84,7 @@ class Renderer:
         geo, boxes = _geometry(d, ch, coarse, self.cam)
         mouth_open = d.cuts.mouth_open(ch)
         warp = d.cuts.apply_mouth(coarse, ch) if mouth_open else coarse
-        full = self._upsample(warp)
-        d.cuts.apply_eyes(full, ch, boxes)
-        img = self._remap(full, warp, boxes)
+        img = self._remap(warp, ch, boxes)
         if mouth_open:
             box = _box(geo.landmarks_2d[list(INNER_LIPS)], self.cam)   # the gap: inner lips, down to the lower lip
             self._paint_mouth(img, d.cuts.mouth_gap(coarse, ch, box), box)
@@ -94,13 +96,18 @@ class Renderer:
         return img, geo
 
     # -- pieces -----------------------------------------------------------------------------------
-    def _upsample(self, coarse: np.ndarray) -> np.ndarray:
-        """The full-resolution map: ``cv2.resize`` of the coarse map, padded by one linearly
-        extrapolated grid point on every side and cropped back.
+    def _upsample(self, coarse: np.ndarray, rows: tuple[int, int], cols: tuple[int, int]) -> np.ndarray:
+        """The full-resolution map over pixel rows ``rows`` and columns ``cols`` (half-open, multiples
+        of the grid step): ``cv2.resize`` of the coarse map, padded by one linearly extrapolated
+        grid point on every side.
 
         Without the pad, resize holds the outermost grid points over the frame's outer half cell,
         so even an unmoved map would read a few pixels inwards there (a smeared frame edge); with
-        it, an unmoved map is the identity everywhere, and only what moves needs remapping."""
+        it, an unmoved map is the identity everywhere, and only what moves needs remapping.  Only
+        the block of padded grid points that the wanted pixels read (plus one point each side, so
+        no crop edge is clamped) is resized: at the same integer scale, so every pixel gets the
+        very value a resize of the whole frame gives it, for a fraction of the work (the moving
+        part of a frame is usually the face, a third of it)."""
         g = self.deformer.p.grid_step
         pad = self._pad
         pad[1:-1, 1:-1] = coarse
@@ -108,20 +115,26 @@ class Renderer:
         pad[-1, 1:-1] = 2 * coarse[-1] - coarse[-2]
         pad[:, 0] = 2 * pad[:, 1] - pad[:, 2]
         pad[:, -1] = 2 * pad[:, -2] - pad[:, -3]
-        big = cv2.resize(pad, (self.cam.width + 2 * g, self.cam.height + 2 * g), interpolation=cv2.INTER_LINEAR)
-        return big[g:g + self.cam.height, g:g + self.cam.width]
+        # pixel p (of the frame) reads padded point (p + g + 0.5) / g - 0.5 = p / g + 0.5 + 0.5 / g
+        (y0, y1), (x0, x1) = rows, cols
+        r0, c0 = max(y0 // g - 1, 0), max(x0 // g - 1, 0)
+        r1, c1 = min(y1 // g + 3, pad.shape[0]), min(x1 // g + 3, pad.shape[1])
+        block = cv2.resize(pad[r0:r1, c0:c1], ((c1 - c0) * g, (r1 - r0) * g), interpolation=cv2.INTER_LINEAR)
+        oy, ox = g - r0 * g, g - c0 * g
+        return block[y0 + oy:y1 + oy, x0 + ox:x1 + ox]
 
-    def _remap(self, full: np.ndarray, coarse: np.ndarray, boxes: dict) -> np.ndarray:
+    def _remap(self, warp: np.ndarray, ch: np.ndarray, boxes: dict) -> np.ndarray:
         """Warp only the part of the frame that moves; the rest is the photo as it is.
 
         An output pixel reads the map bilinearly from the coarse points of its own cell row/column
         and the next one either side, so the moving coarse cells grown by one cell (plus the eye
-        boxes) hold every pixel whose map is not the identity; their bounding box is remapped in
-        one call (measured: cheaper than several bands that hug the moving region, even though
-        the box holds some still pixels, which the identity map reads back unchanged)."""
+        boxes) hold every pixel whose map is not the identity; their bounding box is upsampled
+        (with the eye operations applied at full resolution inside it) and remapped in one call
+        (measured: cheaper than several bands that hug the moving region, even though the box
+        holds some still pixels, which the identity map reads back unchanged)."""
         d = self.deformer
         g = d.p.grid_step
-        shift = cv2.absdiff(coarse, d.grid)
+        shift = cv2.absdiff(warp, d.grid)
         moving = cv2.dilate((np.maximum(shift[..., 0], shift[..., 1]) > 0.05).view(np.uint8), self._kernel)
         for x0, y0, x1, y1 in (boxes["eye_r"], boxes["eye_l"]):
             moving[y0 // g:(y1 - 1) // g + 1, x0 // g:(x1 - 1) // g + 1] = 1
@@ -132,6 +145,10 @@ class Renderer:
             return img
         cols = np.flatnonzero(moving.any(axis=0))
         y0, y1, x0, x1 = rows[0] * g, (rows[-1] + 1) * g, cols[0] * g, (cols[-1] + 1) * g
+        full = self._full
+        full[y0:y1, x0:x1] = self._upsample(warp, (y0, y1), (x0, x1))
+        # the eye operations work in frame coordinates inside their boxes, which lie in this block
+        d.cuts.apply_eyes(full, ch, boxes)
         # fixed-point maps make the remap cheaper than float maps; the photo is read as BGRA
         # (four-channel remaps are vectorised better than three-channel ones)
         m1, m2 = cv2.convertMaps(full[y0:y1, x0:x1], None, cv2.CV_16SC2)

@@ -64,6 +64,8 @@ def estimate(head: Head, values: Mapping[str, Any], fps: float | None = 30.0,
     else:
         full = TYPICAL_FRAME_BYTES[settings.image_format]
         small = int(full * PREVIEW_SHARE) if settings.interp_frames == "preview" else full
+    if settings.interp_frames == "none":
+        small = 0
     per_frame = 1.0 / fps if fps else 0.0
     seconds = steps * settings.settle + frames * per_frame
     size = holds * full + interp * small + int(frames) * CSV_ROW_BYTES

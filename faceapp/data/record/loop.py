@@ -298,8 +298,9 @@ class Recording:
             if _wait(clock, self.settings.settle, stop):
                 return True
             camera.flush()
+            take = camera.read if writer.keeps_pixels(step.kind) else camera.grab
             for idx in range(idx0, step.frames):
-                frame = camera.read()
+                frame = take()
                 if frame is None:
                     raise UserError(f"camera {camera.describe()} ran out of frames at row "
                                     f"{step.row + idx} of {self.total}")

@@ -103,9 +103,9 @@ def repair(folder: Path, schedule: Schedule, ext: str, meta: Mapping[str, Any] |
     if size > offsets[-1]:
         notes.append(f"a half-written last row of {SAMPLES_FILE} ({size - offsets[-1]} bytes, what a crash "
                      "leaves) was cut off")
-    names = check_rows(samples, schedule, rows, ext)
+    names = check_rows(samples, schedule, rows, ext, frameless_kinds(meta))
     for r in range(rows):  # a row whose frame never reached the disk whole (power loss), and all after it
-        why = _frame_problem(frames / names[r], ext)
+        why = _frame_problem(frames / names[r], ext) if names[r] else ""
         if why:
             rows = r
             notes.append(f"{FRAMES_DIR}/{names[r]} is {why}: {SAMPLES_FILE} was cut back from {found} to {r} "
@@ -203,13 +203,19 @@ def _truth_rows(truth: Path, notes: list[str]) -> int:
     return len(line_offsets(truth)) - 1
 
 
-def check_rows(samples: Path, schedule: Schedule, rows: int, ext: str) -> list[str]:
+def frameless_kinds(meta: Mapping[str, Any] | None) -> tuple[str, ...]:
+    """Step kinds whose rows have no frame file (``--interp-frames none``)."""
+    return ("interp",) if ((meta or {}).get("frames") or {}).get("interp") == "none" else ()
+
+
+def check_rows(samples: Path, schedule: Schedule, rows: int, ext: str,
+               frameless: tuple[str, ...] = ()) -> list[str]:
     """Every kept row must be the schedule's row: same step, kind, index, values, frame name.
-    Returns the frame names of the schedule's first ``rows`` rows."""
+    Returns the frame names of the schedule's first ``rows`` rows ("" for a row without a frame)."""
     s = read_samples(samples, schedule.head.names, schedule.head)
     if rows > schedule.total_frames:
         raise UserError(f"{samples} has {rows} rows, more than the schedule's {schedule.total_frames}")
-    exp = expected_rows(schedule, rows, ext)
+    exp = expected_rows(schedule, rows, ext, frameless)
     for name, got, want in [("step", s.step[:rows], exp["step"]), ("kind", s.kind[:rows], exp["kind"]),
                             ("index", s.index[:rows], exp["index"])]:
         bad = np.flatnonzero(got != want)
@@ -227,8 +233,9 @@ def check_rows(samples: Path, schedule: Schedule, rows: int, ext: str) -> list[s
     return list(exp["frame"])
 
 
-def expected_rows(schedule: Schedule, rows: int, ext: str) -> dict[str, np.ndarray]:
-    """The first ``rows`` samples.csv rows the schedule makes, as arrays."""
+def expected_rows(schedule: Schedule, rows: int, ext: str, frameless: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """The first ``rows`` samples.csv rows the schedule makes, as arrays (steps of a kind in
+    ``frameless`` keep no frame: an empty frame name)."""
     step, kind, index, values, frame = [], [], [], [], []
     for s in schedule.steps:
         if s.row >= rows:
@@ -238,7 +245,7 @@ def expected_rows(schedule: Schedule, rows: int, ext: str) -> dict[str, np.ndarr
             kind.append(s.kind)
             index.append(i)
             values.append(s.values)
-            frame.append(frame_name(s.row + i, ext))
+            frame.append("" if s.kind in frameless else frame_name(s.row + i, ext))
     n = len(step)
     return {"step": np.array(step, dtype=np.int64), "kind": np.array(kind, dtype="<U7"),
             "index": np.array(index, dtype=np.int64),

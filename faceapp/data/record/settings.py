@@ -34,12 +34,13 @@ NEUTRAL_JPEG_QUALITY = Param("neutral_jpeg_quality", int, 40, vmin=1, vmax=100, 
                                   "are used: the neutral-face reference) and the interpolation previews")
 PNG_COMPRESSION = Param("png_compression", int, 1, vmin=0, vmax=9, label="PNG compression", cli=False,
                         help="zlib level of PNG frames; 1 (OpenCV's default) is fast, files ~10% larger than 9")
-INTERP_FRAMES = ("preview", "full")
+INTERP_FRAMES = ("preview", "full", "none")
 INTERP_PIXELS = Param("interp_frames", str, "preview", choices=INTERP_FRAMES, label="interpolation frames",
                       metavar="HOW",
                       help="pixels kept of the frames filmed while the head moves between holds: 'preview' "
-                           "(a quarter-size image; nothing learns from them, extraction skips them) or "
-                           "'full'")
+                           "(a quarter-size image; nothing learns from them, extraction skips them), "
+                           "'full', or 'none' (rows with their values and time but no frame file; the "
+                           "simulated head then does not render them)")
 PREVIEW_SCALE = 4
 """An interpolation frame's preview is the frame at 1/4 of its width and height."""
 RECORDING_PARAMS: tuple[Param, ...] = (SETTLE, IMAGE_FORMAT, JPEG_QUALITY, NEUTRAL_JPEG_QUALITY, PNG_COMPRESSION,

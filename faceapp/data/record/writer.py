@@ -137,6 +137,11 @@ class AppendFile:
             pass
 
 
+def _truth_only(truth: Any, frame_no: int, t: float) -> bytes | None:
+    """On a pool thread: the ground-truth row of a frame that keeps no pixels."""
+    return truth_line(truth, frame_no, t) if truth is not None else None
+
+
 class RowWriter:
     """Encodes and writes frames on a thread pool; commits rows in order as their frames land."""
 
@@ -161,16 +166,27 @@ class RowWriter:
         self.ext = settings.image_format
 
     def submit(self, step: Any, idx: int, t: float, frame: Any) -> None:
+        """Queue one row; a frame without pixels (``image`` None, see :meth:`keeps_pixels`) gets a
+        row with an empty frame name and no file."""
         row = step.row + idx
-        name = frame_name(row, self.ext)
+        name = frame_name(row, self.ext) if frame.image is not None else ""
         line = format_sample_row(step.step, step.kind, idx, t, step.values, name).encode()
-        image = np.array(frame.image, copy=True)  # the source may reuse its buffer
         want_truth = frame.truth is not None and self.truth_ok
-        preview = step.kind == "interp" and self.settings.interp_frames == "preview"
-        fut = self.pool.submit(self._write_frame, self.frames_dir / name, image,
-                               frame.truth if want_truth else None, row + 1, t, preview, step.kind)
+        truth = frame.truth if want_truth else None
+        if frame.image is None:
+            fut = self.pool.submit(_truth_only, truth, row + 1, t)
+        else:
+            image = np.array(frame.image, copy=True)  # the source may reuse its buffer
+            preview = step.kind == "interp" and self.settings.interp_frames == "preview"
+            fut = self.pool.submit(self._write_frame, self.frames_dir / name, image, truth, row + 1, t, preview,
+                                   step.kind)
         self.pending.append((fut, row, line))
         self._commit(block=len(self.pending) >= self.max_inflight)
+
+    def keeps_pixels(self, kind: str) -> bool:
+        """Whether frames of a step of ``kind`` are stored (``--interp-frames none`` keeps no
+        interpolation frame: the recorder only grabs those)."""
+        return not (kind == "interp" and self.settings.interp_frames == "none")
 
     def _write_frame(self, path: Path, image: np.ndarray, truth: Any, frame_no: int, t: float,
                      preview: bool = False, kind: str = "random") -> bytes | None:
