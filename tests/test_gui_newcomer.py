@@ -113,6 +113,46 @@ def test_a_new_camera_choice_clears_the_old_picture_and_folders_play_slowly(qtbo
     assert not w.camera.view.image.isVisible()               # the old picture is gone
 
 
+def test_a_folder_pauses_and_steps_frame_by_frame(qtbot, tmp_path):
+    """Pause holds the picture; the step buttons show the next and previous picture (wrapping
+    around the folder); Play goes on.  Each picture's grey level names it."""
+    for k in range(3):
+        cv2.imwrite(str(tmp_path / f"f{k}.png"), np.full((60, 80, 3), 40 * (k + 1), np.uint8))
+    w = window(qtbot, "simulated")
+    w.camera.set_choice(CameraChoice.from_spec(str(tmp_path), extractor="none"))
+    assert w.camera.next_button.isVisibleTo(w) and w.camera.pause_button.isVisibleTo(w)
+    w.camera.start()
+    qtbot.waitUntil(lambda: w.camera.view.frames_shown > 0, timeout=5000)
+
+    def shown() -> int:
+        frame = w.camera.worker.latest().frame
+        return int(frame.meta["position"])
+
+    def grey() -> int:
+        return int(w.camera.worker.latest().frame.image[0, 0, 0])
+
+    qtbot.mouseClick(w.camera.pause_button, Qt.MouseButton.LeftButton)
+    assert w.camera.worker.paused and w.camera.pause_button.text() == "Play"
+    seq = w.camera.worker.latest().frame_seq
+    time.sleep(3 / FOLDER_FPS)
+    assert w.camera.worker.latest().frame_seq == seq              # held: no new picture while paused
+    here = shown()
+    qtbot.mouseClick(w.camera.next_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: w.camera.worker.latest().frame_seq == seq + 1, timeout=3000)
+    assert shown() == (here + 1) % 3 and grey() == 40 * (shown() + 1)
+    qtbot.mouseClick(w.camera.back_button, Qt.MouseButton.LeftButton)
+    qtbot.mouseClick(w.camera.back_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: w.camera.worker.latest().frame_seq == seq + 3, timeout=3000)
+    assert shown() == (here - 1) % 3 and grey() == 40 * (shown() + 1)
+    w.camera._update_figures()
+    assert w.camera.figures.text().startswith(f"paused · frame {shown() + 1}/3 f{shown()}.png")
+    qtbot.mouseClick(w.camera.pause_button, Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: w.camera.worker.latest().frame_seq >= seq + 5, timeout=5000)   # playing again
+    w.camera.source.setCurrentIndex(w.camera.source.findData("webcam"))
+    assert not w.camera.next_button.isVisibleTo(w)              # a live camera cannot step
+    w.camera.stop()
+
+
 def test_status_and_messages_fit_a_small_screen(qtbot):
     w = window(qtbot)
     assert w.minimumSizeHint().width() <= 1280

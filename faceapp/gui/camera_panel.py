@@ -120,12 +120,28 @@ class CameraPanel(QWidget):
         self.stop_button = QPushButton("Stop")
         self.stop_button.clicked.connect(self.stop)
 
+        # Files and folders: hold the picture and step through it frame by frame.
+        self.pause_button = QPushButton("Pause")
+        self.pause_button.setCheckable(True)
+        self.pause_button.setToolTip("Hold the picture of a video file or image folder")
+        self.pause_button.toggled.connect(self._pause_toggled)
+        self.back_button = QPushButton("◀")
+        self.back_button.setToolTip("Previous frame (pauses)")
+        self.back_button.clicked.connect(lambda: self.step(-1))
+        self.next_button = QPushButton("▶")
+        self.next_button.setToolTip("Next frame (pauses)")
+        self.next_button.clicked.connect(lambda: self.step(1))
+        for b in (self.back_button, self.next_button):
+            b.setFixedWidth(b.fontMetrics().horizontalAdvance("◀") + 24)
+
         top = QHBoxLayout()
         top.addWidget(QLabel("Camera"))
         top.addWidget(self.source)
         top.addWidget(self.detail)
         top.addWidget(self.start_button)
         top.addWidget(self.stop_button)
+        for b in (self.pause_button, self.back_button, self.next_button):
+            top.addWidget(b)
         top.addStretch(1)
         top.addWidget(QLabel("Extractor"))
         top.addWidget(self.extractor)
@@ -224,6 +240,10 @@ class CameraPanel(QWidget):
         self.view.reset()
         self.view.set_message("opening the camera…")
         self._announced = False
+        self.pause_button.blockSignals(True)
+        self.pause_button.setChecked(False)
+        self.pause_button.setText("Pause")
+        self.pause_button.blockSignals(False)
         self.worker.start(CameraRequest(opener, describe or "camera", choice.extractor or None))
 
     def stop(self) -> None:
@@ -262,15 +282,31 @@ class CameraPanel(QWidget):
             face = "face found" if obs is not None and obs.success else "no face"
             parts.append(f"{name} {ms} ms/frame")
             parts.append(face)
-        if not self.worker.running:
-            parts.append("stopped")
+        meta = getattr(self.worker.latest().frame, "meta", None) or {}
+        if "position" in meta and meta.get("count"):
+            where = f"frame {int(meta['position']) + 1}/{int(meta['count'])}"
+            parts.insert(0, f"{where} {meta['file']}" if meta.get("file") else where)
+        if self.worker.paused:
+            parts.insert(0, "paused")
         self.figures.setText(" · ".join(parts))
+
+    def step(self, delta: int) -> None:
+        """Show the frame ``delta`` frames away from the one shown (a file or folder; pauses)."""
+        if not self.pause_button.isChecked():
+            self.pause_button.setChecked(True)
+        self.worker.step(delta)
+
+    def _pause_toggled(self, on: bool) -> None:
+        self.pause_button.setText("Play" if on else "Pause")
+        self.worker.pause(on)
 
     def _source_changed(self, *_args) -> None:
         key = self.source.currentData()
         page = {"webcam": 1, "video": 2, "folder": 2}.get(key, 0)
         self.detail.setCurrentIndex(page)
         self.detail.setVisible(page != 0)
+        for b in (self.pause_button, self.back_button, self.next_button):
+            b.setVisible(key in ("video", "folder"))
         self.detail.setFixedWidth(110 if page == 1 else 380)
         if key != "sim" and self.extractor.currentText() == "sim":
             # The sim extractor reads the simulator's ground truth; other cameras have none.

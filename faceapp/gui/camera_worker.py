@@ -10,6 +10,7 @@ and the GUI's display timer picks up whatever is newest (:meth:`CameraWorker.lat
 """
 from __future__ import annotations
 
+import queue
 import statistics
 import threading
 import time
@@ -92,6 +93,10 @@ class CameraWorker(QObject):
         self._frames.close()   # no camera runs yet
         self.source: FrameSource | None = None
         self.extractor_name: str | None = None
+        # Pausing and stepping a file or folder: the read loop holds while paused and takes one
+        # frame per step (a number of frames to move, negative for back).
+        self._paused = threading.Event()
+        self._steps: queue.SimpleQueue[int] = queue.SimpleQueue()
 
     # -- GUI thread ----------------------------------------------------------------------------
     def start(self, request: CameraRequest) -> None:
@@ -103,6 +108,8 @@ class CameraWorker(QObject):
             self._shown = Shown(frame_seq=self._shown.frame_seq, obs_seq=self._shown.obs_seq)
         self._frame_times.clear()
         self._frames_read = 0
+        self._paused.clear()
+        self._steps = queue.SimpleQueue()
         self._reader = threading.Thread(target=self._read_loop, args=(request, self._stop, self._frames),
                                         name="faceapp-camera", daemon=True)
         self._reader.start()
@@ -125,6 +132,23 @@ class CameraWorker(QObject):
                                                  self._frames),
                                            name="faceapp-extractor", daemon=True)
         self._extractor.start()
+
+    def pause(self, on: bool) -> None:
+        """Hold the picture (files and folders; a live camera keeps its own pace regardless)."""
+        if on:
+            self._paused.set()
+        else:
+            self._paused.clear()
+        self._steps.put(0)   # wake the read loop
+
+    @property
+    def paused(self) -> bool:
+        return self._paused.is_set()
+
+    def step(self, delta: int) -> None:
+        """Show the frame ``delta`` frames from the one shown (pauses first)."""
+        self._paused.set()
+        self._steps.put(int(delta))
 
     def stop(self, timeout: float = 5.0) -> None:
         """Stop both threads and close the source; returns once they have ended (or ``timeout``)."""
@@ -174,8 +198,15 @@ class CameraWorker(QObject):
         self.opened.emit(source.describe())
         interval = 1.0 / float(source.fps or DEFAULT_FPS)
         next_due = time.monotonic()
+        shown: int | None = None    # position of the frame on screen, for stepping
         try:
             while not stop.is_set():
+                if self._paused.is_set():
+                    delta = self._next_step(stop)
+                    if delta is None:
+                        continue
+                    if source.seekable and shown is not None:
+                        source.seek(shown + delta)
                 try:
                     frame = source.read()
                 except Exception as exc:  # noqa: BLE001
@@ -192,6 +223,7 @@ class CameraWorker(QObject):
                     self._shown.frame, self._shown.rgb = frame, rgb
                     self._shown.frame_seq += 1
                 frames.put(frame)
+                shown = (frame.meta or {}).get("position", shown)
                 # Pace files and folders to their frame rate; a live source blocks in read() anyway.
                 next_due = max(next_due + interval, now)
                 delay = next_due - time.monotonic()
@@ -203,6 +235,16 @@ class CameraWorker(QObject):
             except Exception as exc:  # noqa: BLE001
                 self.failed.emit(f"closing camera {source.describe()} failed: {_message(exc)}")
             _end_camera(stop, frames)
+
+    def _next_step(self, stop: threading.Event) -> int | None:
+        """While paused: the next step asked for, or None (woken, unpaused or stopping)."""
+        try:
+            delta = self._steps.get(timeout=0.1)
+        except queue.Empty:
+            return None
+        if stop.is_set() or not self._paused.is_set() or delta == 0:
+            return None
+        return delta
 
     def _extract_loop(self, name: str, options: dict[str, Any], stop: threading.Event,
                       own_stop: threading.Event, frames: Latest[Frame]) -> None:

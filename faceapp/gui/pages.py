@@ -14,7 +14,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from PySide6.QtCore import QObject, Qt, QTimer, Signal
+from PySide6.QtCore import QObject, QSize, Qt, QTimer, Signal
 from PySide6.QtGui import QAction, QActionGroup
 from PySide6.QtWidgets import QLabel, QStackedWidget, QToolBar, QWidget
 
@@ -25,6 +25,20 @@ TITLES = {"control": "Control", "record": "Record", "train": "Train", "mirror": 
 TIPS = {"control": "sliders, poses and the live camera", "record": "record a random-motion dataset",
         "train": "extract features, analyze, evaluate and train models", "mirror": "mirror a human face live",
         "emotions": "FACS expressions on the robot"}
+
+
+class CurrentPageStack(QStackedWidget):
+    """A stack as small as its current page allows, not as its widest page: the Control page has
+    its docks beside it and must fit a 1280-pixel screen; a page shown without the docks may use
+    the room they leave."""
+
+    def minimumSizeHint(self) -> QSize:  # noqa: N802 - Qt's name
+        page = self.currentWidget()
+        return page.minimumSizeHint() if page is not None else super().minimumSizeHint()
+
+    def sizeHint(self) -> QSize:  # noqa: N802 - Qt's name
+        page = self.currentWidget()
+        return page.sizeHint() if page is not None else super().sizeHint()
 
 
 def placeholder(name: str) -> QWidget:
@@ -59,7 +73,7 @@ class Pages(QObject):
         from faceapp.gui.train_page import TrainPage
 
         self.window = window
-        self.stack = QStackedWidget()
+        self.stack = CurrentPageStack()
         self.record = RecordWizard(window.session.head, window.reg)
         self.train = TrainPage(window.reg)
         self.widgets: dict[str, QWidget] = {"control": control, "record": self.record, "train": self.train}
@@ -107,6 +121,7 @@ class Pages(QObject):
                                                                  Qt.Orientation.Vertical))
         self.current = name
         self.stack.setCurrentWidget(self.widgets[name])
+        self.stack.updateGeometry()
         self.actions[name].setChecked(True)
         self.changed.emit(name)
         return self.widgets[name]

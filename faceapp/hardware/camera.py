@@ -66,6 +66,13 @@ class FrameSource:
     def read(self) -> Frame | None:
         raise NotImplementedError
 
+    seekable = False
+    """Whether :meth:`seek` works: files and folders, where an operator can step through frames."""
+
+    def seek(self, position: int) -> None:
+        """Make the frame at ``position`` (0-based, in file order) the next one ``read()`` returns."""
+        raise NotImplementedError(f"{self.describe()} cannot seek")
+
     def grab(self) -> Frame | None:
         """The next frame without its pixels (same time, index, truth and meta as ``read()``)."""
         frame = self.read()

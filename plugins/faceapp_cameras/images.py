@@ -65,10 +65,17 @@ class ImageFolderSource(FrameSource):
         if image is None:
             raise UserError(f"camera: cannot read image {path} (damaged or not an image)")
         frame = Frame(image=image, t=self._index / self.fps, index=self._index,
-                      meta={"source": str(path), "file": path.name})
+                      meta={"source": str(path), "file": path.name, "position": self._pos,
+                            "count": len(self.files)})
         self._pos += 1
         self._index += 1
         return frame
+
+    seekable = True
+
+    def seek(self, position: int) -> None:
+        """Step to another picture (wrapping around the folder, as the looping player does)."""
+        self._pos = int(position) % len(self.files)
 
     def describe(self) -> str:
         return f"images {self.folder}"

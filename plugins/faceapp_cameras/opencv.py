@@ -100,9 +100,22 @@ class OpenCVSource(FrameSource):
         else:
             ms = self.cap.get(self._cv2.CAP_PROP_POS_MSEC)
             t = ms / 1000.0 if ms and ms > 0 else (self._index / self.fps if self.fps else float(self._index))
-        frame = Frame(image=image, t=t, index=self._index, meta={"source": self.spec})
+        meta: dict = {"source": self.spec}
+        if not self.is_device and self.frame_count:
+            meta.update(position=int(self.cap.get(self._cv2.CAP_PROP_POS_FRAMES)) - 1, count=self.frame_count)
+        frame = Frame(image=image, t=t, index=self._index, meta=meta)
         self._index += 1
         return frame
+
+    @property
+    def seekable(self) -> bool:  # type: ignore[override]
+        return not self.is_device and bool(self.frame_count)
+
+    def seek(self, position: int) -> None:
+        """Step to another frame of a video file (wrapping around its length)."""
+        if not self.seekable:
+            raise NotImplementedError(f"{self.describe()} cannot seek")
+        self.cap.set(self._cv2.CAP_PROP_POS_FRAMES, int(position) % int(self.frame_count))
 
     def flush(self) -> None:
         """Drop frames the driver buffered, so that the next read shows the present."""
