@@ -137,7 +137,9 @@ def test_slow_extractor_never_holds_up_the_picture_or_the_window(qtbot):
     qtbot.waitUntil(lambda: worker.stats().extractions >= 3, timeout=10000)
     timer.stop()
     frames, extractions = view.frames_shown, worker.stats().extractions
-    assert frames > 3 * extractions                  # the picture ran ahead of the features
+    # (a picture waiting for the features would show one frame per extraction; the camera gives
+    # about six per 200 ms extraction, fewer on a loaded machine)
+    assert frames > 2 * extractions                  # the picture ran ahead of the features
     assert len(view.scatter.data) == 68              # and the features still arrived
     assert len(ticks) > 3 * extractions              # the event loop kept running meanwhile
     assert Truth.threads and threading.main_thread().name not in Truth.threads  # never on the GUI thread

@@ -288,7 +288,18 @@ class CameraPanel(QWidget):
             parts.insert(0, f"{where} {meta['file']}" if meta.get("file") else where)
         if self.worker.paused:
             parts.insert(0, "paused")
+        self._show_figures(parts)
+
+    def _show_figures(self, parts: list[str]) -> None:
+        """The figures that fit the label, whole ones from the start (the least important are
+        last), instead of a right-aligned line whose start Qt clips; all of them in the tooltip."""
+        full = " · ".join(parts)
+        room = self.figures.width() - 4
+        metrics = self.figures.fontMetrics()
+        while len(parts) > 1 and metrics.horizontalAdvance(" · ".join(parts)) > room:
+            parts = parts[:-1]
         self.figures.setText(" · ".join(parts))
+        self.figures.setToolTip(full)
 
     def step(self, delta: int) -> None:
         """Show the frame ``delta`` frames away from the one shown (a file or folder; pauses)."""
