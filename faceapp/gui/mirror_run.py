@@ -1,0 +1,233 @@
+"""The Mirror page's session on a worker thread, and the newest state it leaves for the page.
+
+:func:`mirror_job` is a :class:`~faceapp.gui.worker.Worker` job (``on_progress=``, ``stop=``): it
+opens the session with :func:`faceapp.live.mirror_job.open_session` on the real clock (an operator
+watches it live; the command line's virtual clock is for measuring) and runs it with
+:func:`~faceapp.live.mirror_job.run_session`, so the GUI writes the same ``mirror.csv`` /
+``summary.json`` as ``faceapp mirror --out``.  Each :class:`~faceapp.live.mirror.MirrorRow` goes
+into a :class:`LiveState` that the next row overwrites; the page's display timer takes the newest,
+so a slow display never holds the loop back and nothing queues on the event loop.
+
+The rows carry the human's features but not the picture, so the session's frame source is wrapped
+by a :class:`FrameTap` that keeps the last few frames read; the row's frame index picks its picture.
+
+Thread-safe by a lock; nothing here imports Qt.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections import OrderedDict, deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import cv2
+import numpy as np
+
+from faceapp.hardware.camera import Frame
+from faceapp.hardware.head import Head, head_from_dict
+from faceapp.learn.modelfile import read_manifest
+from faceapp.live.mirror import MirrorRow
+from faceapp.live.mirror_files import STAGES
+from faceapp.live.mirror_job import Session, open_session, run_session
+from faceapp.live.mirror_settings import MirrorSettings
+from faceapp.plugins import Registries
+from faceapp.util.clock import RealClock
+from faceapp.util.errors import UserError
+
+MIN_PICTURE = 32
+"""A frame image smaller than this (``sim-person:render=0``'s 8x8 blank, an OpenFace CSV's) is no
+picture: the view then shows the landmarks alone."""
+LATENCY_WINDOW = 60
+"""Rows the live latency medians are taken over (about 2 s at 30 fps)."""
+
+
+@dataclass(frozen=True)
+class MirrorRequest:
+    """What the operator chose: the arguments of ``faceapp mirror``."""
+
+    model: str
+    camera: str
+    settings: MirrorSettings
+    head: str | None = None        # None: the head the model was trained for
+    port: str | None = None
+    out: str | None = None         # None: no recording
+
+
+class FrameTap:
+    """A frame source that remembers its last ``keep`` frames by index (the rest is the source's)."""
+
+    def __init__(self, inner: Any, keep: int = 8):
+        self._inner = inner
+        self._keep = keep
+        self._recent: OrderedDict[int, Frame] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def read(self) -> Frame | None:
+        frame = self._inner.read()
+        if frame is not None:
+            with self._lock:
+                self._recent[int(frame.index)] = frame
+                while len(self._recent) > self._keep:
+                    self._recent.popitem(last=False)
+        return frame
+
+    def take(self, index: int) -> Frame | None:
+        with self._lock:
+            return self._recent.get(int(index))
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+
+@dataclass
+class Snapshot:
+    """A copy of :class:`LiveState` for the GUI thread."""
+
+    seq: int = 0
+    row: MirrorRow | None = None
+    rgb: np.ndarray | None = None
+    rows: int = 0
+    fps: float = 0.0
+    medians: dict[str, float | None] = field(default_factory=dict)
+    calibrated: int = 0
+    """Frames with a face in the calibration in progress (or the last one)."""
+    describe: dict[str, Any] | None = None
+
+
+class LiveState:
+    """The newest row of the running session, its picture, and rolling latency figures."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._snap = Snapshot()
+        self._times: deque[dict[str, float | None]] = deque(maxlen=LATENCY_WINDOW)
+        self._stamps: deque[float] = deque(maxlen=LATENCY_WINDOW)
+        self.session: Session | None = None
+        self.recalibrate = threading.Event()
+        """Set by the page: the loop takes the next frames as the human's neutral face again."""
+        self._was_calibrating = False
+
+    def opened(self, session: Session) -> None:
+        with self._lock:
+            self.session = session
+            self._snap.describe = dict(session.describe)
+
+    def put(self, row: MirrorRow, rgb: np.ndarray | None) -> None:
+        now = time.monotonic()
+        with self._lock:
+            s = self._snap
+            self._times.append(row.times)
+            self._stamps.append(now)
+            calibrating = row.state == "calibrating"
+            if calibrating and not self._was_calibrating:
+                s.calibrated = 0
+            if calibrating and row.success:
+                s.calibrated += 1
+            self._was_calibrating = calibrating
+            s.seq += 1
+            s.rows += 1
+            s.row = row
+            s.rgb = rgb
+
+    def snapshot(self) -> Snapshot:
+        with self._lock:
+            s = self._snap
+            stamps = list(self._stamps)
+            fps = (len(stamps) - 1) / (stamps[-1] - stamps[0]) if len(stamps) > 1 and stamps[-1] > stamps[0] else 0.0
+            medians: dict[str, float | None] = {}
+            for stage in STAGES:
+                vals = [t[stage] for t in self._times if t.get(stage) is not None]
+                medians[stage] = float(np.median(vals)) if vals else None
+            return Snapshot(s.seq, s.row, s.rgb, s.rows, fps, medians, s.calibrated,
+                            None if s.describe is None else dict(s.describe))
+
+
+def picture(frame: Frame | None) -> np.ndarray | None:
+    """The frame as RGB for display, or None when it holds no real picture."""
+    if frame is None or frame.image is None:
+        return None
+    img = np.asarray(frame.image)
+    if img.ndim < 2 or min(img.shape[:2]) < MIN_PICTURE:
+        return None
+    if img.ndim == 2:
+        return cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def check_request(request: MirrorRequest) -> None:
+    """What can be said before anything opens: a model file that is not there, a recording folder
+    that is a file.  (The session says the rest: a video that is missing, a bad model file.)"""
+    if not request.model.strip():
+        raise UserError("choose a model file (a .faceapp file from the Train page or `faceapp train`)")
+    path = Path(request.model)
+    if not path.exists():
+        raise UserError(f"model file {path} does not exist")
+    if path.is_dir():
+        raise UserError(f"model file {path} is a folder; choose the .faceapp file")
+    if not request.camera.strip():
+        raise UserError("choose a human source: a webcam index, a video, an OpenFace CSV or sim-person")
+    if request.out is not None and Path(request.out).is_file():
+        raise UserError(f"recording folder {request.out} is a file; choose a folder")
+
+
+def mirror_job(request: MirrorRequest, live: LiveState, reg: Registries,
+               wait_port: Callable[[], None] | None = None, *,
+               on_progress: Callable[..., None], stop: threading.Event) -> dict[str, Any]:
+    """Open and run one session (on the worker thread); returns its summary.  ``wait_port`` (from
+    the window, when its Control page let go of the head's port) waits until the port is free;
+    ``on_progress("opened", describe)`` tells the GUI the session is open (a single report, so the
+    worker's throttling never drops it)."""
+    check_request(request)
+    if wait_port is not None:
+        wait_port()
+    session = open_session(request.model, request.camera, request.settings, head_name=request.head,
+                           port=request.port, out=request.out, stop=stop, reg=reg, clock=RealClock())
+    loop = session.loop
+    try:
+        tap = FrameTap(loop.feed.source)
+        loop.feed.source = tap
+        live.opened(session)
+        on_progress("opened", session.describe)
+    except BaseException:
+        session.close()
+        raise
+
+    def on_row(row: MirrorRow) -> None:
+        # runs on this thread between two frames of the loop, so changing the loop here is safe
+        if live.recalibrate.is_set():
+            live.recalibrate.clear()
+            loop.needs_calibration = True
+        live.put(row, picture(tap.take(row.frame)))
+
+    return run_session(session, on_row)
+
+
+def model_head(path: str | Path, reg: Registries) -> tuple[Head, dict[str, Any]]:
+    """The head a model file was trained for, and its metadata, from the manifest alone (cheap:
+    no pipeline is loaded)."""
+    meta = read_manifest(path).get("meta") or {}
+    name = meta.get("head_name")
+    head = reg.heads.get(name) if name in reg.heads.names() else head_from_dict(meta["head"], source=str(path))
+    return head, meta
+
+
+ENDED = {"stopped": "stopped", "frames": "done", "source ended": "the source ended",
+         "source failed": "the source failed", "transport failed": "the transport failed"}
+
+
+def summary_text(s: dict[str, Any]) -> str:
+    """How a session ended, for the page's status line (HTML line breaks)."""
+    text = f"{ENDED.get(s.get('ended'), s.get('ended'))}: {s.get('frames', 0):,} frames, " \
+           f"{s.get('frames_with_face', 0):,} with a face"
+    text += "; the head is back at neutral" if s.get("eased_to_neutral") else "; the head could NOT be eased to neutral"
+    if s.get("error"):
+        text += f"<br>{s['error']}"
+    if s.get("rmse_mean") is not None:
+        text += (f"<br>mean RMSE against the person's true values {s['rmse_mean']:g} "
+                 f"(predicting their mean: {s.get('baseline_rmse_mean', float('nan')):g})")
+    if s.get("out"):
+        csv = Path(s["out"]) / "mirror.csv"
+        text += f"<br>recorded to {csv} (replay: faceapp play {csv})"
+    return text

@@ -1,0 +1,279 @@
+"""The Mirror page: a simulated person drives the simulated head through the page, live.
+
+The model is fitted here in about a second, as in ``tests/test_mirror.py``: ridge on the
+``distances`` of the simulator's ground truth for 60 settled random poses, with the ``sim``
+extractor (the frames' truth), so the person renders no pixels (``sim-person:render=0``) and no
+face detector runs.  The page runs on the real clock (as an operator sees it), so the person's short
+neutral phase and a 10-frame calibration keep each session to a second or two.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("PySide6")
+pytest.importorskip("pytestqt")
+
+from PySide6.QtCore import QTimer  # noqa: E402
+
+from faceapp.features import kinds  # noqa: E402
+from faceapp.gui.mirror_page import MirrorPage  # noqa: E402
+from faceapp.hardware.rig import resolve_head  # noqa: E402
+from faceapp.learn.modelfile import save_model  # noqa: E402
+from faceapp.learn.neutral import eye_centre_distance  # noqa: E402
+from faceapp.learn.training import fit_model  # noqa: E402
+from faceapp.live.mirror_files import STAGES  # noqa: E402
+from faceapp.live.mirror_settings import MIRROR_PARAMS  # noqa: E402
+from faceapp.live.playback import read_pose_stream  # noqa: E402
+from faceapp.plugins import registries  # noqa: E402
+from faceapp.util.clock import VirtualClock  # noqa: E402
+
+PERSON = "sim-person:identity=1,render=0,neutral=0.4,hold=0.3,neck=0"
+
+
+def _settled_truth(head, pose):
+    from faceapp_head_sim.world import SimWorld
+
+    world = SimWorld(head, clock=VirtualClock(), seed=0)
+    world.command(pose)
+    world.clock.sleep(2.0)
+    return world.truth()
+
+
+@pytest.fixture(scope="module")
+def model_file(tmp_path_factory):
+    head = resolve_head("simulated")
+    rng = np.random.default_rng(11)
+    learned = [head.index(n) for n in head.learned_names]
+    X, Y = [], []
+    for _ in range(60):
+        pose = head.neutral.copy()
+        pose[learned] = rng.uniform(0, 255, len(learned))
+        truth = _settled_truth(head, pose)
+        truth.landmarks_3d = truth.landmarks_3d + rng.normal(0, 0.5, truth.landmarks_3d.shape)
+        X.append(kinds.build("distances", truth)[0])
+        Y.append(pose[learned])
+    X, Y = np.array(X), np.array(Y)
+    neutral = _settled_truth(head, head.neutral)
+    front = kinds.frontal_landmarks(neutral.landmarks_3d, neutral.pose_r)[0]
+    meta = {"head_name": head.name, "head": head.to_dict(), "actuators": head.learned_names,
+            "feature_kind": "distances", "transfers": True, "extractor": "sim", "model": "ridge",
+            "feature_names": kinds.feature_names("distances"), "n_features": X.shape[1],
+            "feature_ranges": {"min": X.min(axis=0).tolist(), "max": X.max(axis=0).tolist()},
+            "neutral": {"landmarks": front.tolist(), "aus": neutral.aus.tolist(), "pose_r": neutral.pose_r.tolist(),
+                        "iod": eye_centre_distance(front), "frames": 1}}
+    return save_model(tmp_path_factory.mktemp("gui_mirror") / "tiny.faceapp", fit_model("ridge", X, Y).estimator, meta)
+
+
+_PAGES: list[MirrorPage] = []
+
+
+@pytest.fixture(autouse=True)
+def _shut_pages():
+    yield
+    while _PAGES:
+        _PAGES.pop().shutdown()
+
+
+def make_page(qtbot, model_file=None, source: str = PERSON, **values) -> MirrorPage:
+    page = MirrorPage(registries())
+    qtbot.addWidget(page)
+    _PAGES.append(page)
+    page.resize(1200, 700)
+    page.show()
+    if model_file is not None:
+        page.form.set_model(str(model_file))
+    page.form.set_source(source)
+    page.form.set_values({"calibrate_frames": 10, **values})
+    return page
+
+
+def gaps_while(qtbot, until, timeout_ms: int) -> list[float]:
+    """Event-loop gaps (s) between ticks of a 10 ms timer until ``until()`` holds."""
+    ticks: list[float] = []
+    timer = QTimer()
+    timer.setInterval(10)
+    timer.timeout.connect(lambda: ticks.append(time.perf_counter()))
+    timer.start()
+    try:
+        qtbot.waitUntil(until, timeout=timeout_ms)
+    finally:
+        timer.stop()
+    return [b - a for a, b in zip(ticks, ticks[1:])]
+
+
+def test_form_comes_from_the_declarations(qtbot):
+    page = make_page(qtbot)
+    assert list(page.form.fields) == [p.name for p in MIRROR_PARAMS if p.name != "clock"]
+    page.form.set_values({"smoothing": "ema"})
+    assert not page.form.settings_form.isRowVisible(page.form.fields["ema_tau"])   # behind More settings
+    page.form.more.setChecked(True)
+    assert not page.form.settings_form.isRowVisible(page.form.fields["beta"])      # a one-euro parameter
+    assert page.form.settings_form.isRowVisible(page.form.fields["ema_tau"])
+    assert page.form.values()["smoothing"] == "ema" and page.form.values()["calibrate_frames"] == 10
+
+
+def test_page_mirrors_the_person_and_stops_at_neutral(qtbot, model_file):
+    page = make_page(qtbot, model_file)
+    assert "simulated" in page.form.model_info.text()          # the model's head, read from the manifest
+    assert page.start() is not None
+    seen: list[np.ndarray] = []
+
+    def mirrored_a_while() -> bool:
+        if page.bars.values is not None and (not seen or not np.array_equal(seen[-1], page.bars.values)):
+            seen.append(page.bars.values.copy())
+        return page._mirrored >= 25 and page.robot_view.frames_shown > 0
+
+    # Opening imports the learning stack and builds the simulator's face model on the worker (and
+    # then opens the robot view's camera): the first time in a process that holds the GIL for a
+    # moment (about 0.15 s on an idle machine).
+    opening = gaps_while(qtbot, lambda: page.live.snapshot().rows > 0 and page.robot_view.frames_shown > 0, 20000)
+    gaps = gaps_while(qtbot, mirrored_a_while, 20000)
+    print(f"mirror: opening {len(opening)} gaps, max {max(opening, default=0) * 1000:.0f} ms; "
+          f"running {len(gaps)} gaps, max {max(gaps) * 1000:.0f} ms")
+    assert max(opening, default=0) < 1.0, f"event loop blocked for {max(opening) * 1000:.0f} ms while opening"
+    # One scheduler hiccup is tolerated (the test machine may be busy with other work); a loop run on
+    # the GUI thread would stop the timer for the whole session.
+    worst, second = sorted(gaps)[-1], sorted(gaps)[-2]
+    assert second < 0.25 and worst < 0.5, f"event loop blocked for {worst * 1000:.0f} ms while mirroring"
+    session = page.live.session
+    head = session.loop.head
+    learned = [head.index(a) for a in session.loop.model.actuators]
+    # the bars moved with the commands, away from neutral, and the latency of each stage is shown
+    moved = np.array([v[learned] for v in seen])
+    assert len(seen) >= 10 and np.ptp(moved, axis=0).max() > 20, moved
+    assert np.abs(moved - head.neutral[learned]).max() > 20
+    for stage in ("extract", "align", "predict", "smooth", "safety", "send", "total"):
+        assert stage in STAGES and page.latency.median[stage].text() != "–", stage
+    assert float(page.latency.median["total"].text()) > 0
+    assert "frames/s" in page.latency.rate.text()
+    assert page.bars.truth_marks.data.size > 0           # the person's true values are marked
+    assert page.robot_view.landmark_frames_shown > 0     # the rendered robot face, with its landmarks
+
+    # Calibrate neutral: the loop calibrates again, then mirrors again
+    page.calibrate()
+    qtbot.waitUntil(lambda: "calibrating the neutral face" in page.status.text(), timeout=5000)
+    assert page.live.snapshot().row.state == "calibrating"
+    mirrored = page._mirrored
+    qtbot.waitUntil(lambda: page._mirrored > mirrored + 3, timeout=10000)
+
+    # Esc stops; the loop eases the head to neutral before the worker ends
+    assert page.escape() is True
+    qtbot.waitUntil(lambda: not page.running and page.summary is not None, timeout=15000)
+    assert page.escape() is False
+    s = page.summary
+    assert s["ended"] == "stopped" and s["eased_to_neutral"] is True, s
+    assert s["calibration_frames"] == 10
+    transport = session.loop.transport
+    assert np.allclose(transport.safety.target, head.neutral)
+    # the safety stage's last target is neutral; the simulated actuators get there a moment later
+    # (to within their jitter and repeatability, about 2 units of 255)
+    assert np.allclose(transport.world.actuators.commanded, head.neutral)
+    qtbot.waitUntil(lambda: np.abs(transport.world.positions() - head.neutral).max() < 5.0, timeout=3000)
+    assert "back at neutral" in page.status.text()
+    assert page.start_button.isEnabled() and not page.stop_button.isEnabled()
+    qtbot.waitUntil(lambda: page.robot is None or not page.robot.running, timeout=5000)
+
+
+def test_bad_model_and_missing_video_are_messages(qtbot, model_file, tmp_path):
+    page = make_page(qtbot, tmp_path / "nope.faceapp")
+    messages: list[tuple[str, str]] = []
+    page.message.connect(lambda level, text: messages.append((level, text)))
+    assert page.start() is None
+    assert "does not exist" in page.error_label.text() and "nope.faceapp" in page.error_label.text()
+
+    junk = tmp_path / "junk.faceapp"
+    junk.write_text("not a model")
+    page.form.set_model(str(junk))
+    assert "not a faceapp model file" in page.form.model_info.text()
+    assert page.start() is not None
+    qtbot.waitUntil(lambda: not page.running and bool(page.error), timeout=10000)
+    assert "junk.faceapp" in page.error and "not a faceapp model file" in page.error
+    assert "Traceback" not in page.error and messages[-1][0] == "error"
+
+    page.form.set_model(str(model_file))
+    page.form.set_source(str(tmp_path / "clip.mp4"))
+    assert page.start() is not None
+    qtbot.waitUntil(lambda: not page.running and "clip.mp4" in page.error, timeout=10000)
+    assert "no such file" in page.error
+    assert page.start_button.isEnabled()
+
+
+def test_recording_writes_a_pose_stream(qtbot, model_file, tmp_path):
+    out = tmp_path / "session"
+    page = make_page(qtbot, model_file, frames=30, alignment="displacement", smoothing="ema", ema_tau=0.05)
+    page.form.record.setChecked(True)
+    page.form.out_edit.setText(str(out))
+    assert page.start() is not None
+    qtbot.waitUntil(lambda: not page.running and page.summary is not None, timeout=20000)
+    assert page.summary["ended"] == "frames" and page.summary["out"] == str(out)
+    # the form's choices are the session's
+    assert page.summary["alignment"] == "displacement" and page.summary["smoothing"] == "ema"
+    assert page.summary["settings"]["ema_tau"] == 0.05 and page.summary["clock"] == "real"
+    lines = (out / "mirror.csv").read_text().splitlines()
+    assert len(lines) == 31
+    head = resolve_head("simulated")
+    stream = read_pose_stream(out / "mirror.csv", head)     # what `faceapp play` replays
+    assert len(stream.times) == 30 and stream.duration > 0.5
+    assert (out / "summary.json").is_file() and (out / "neutral.json").is_file()
+    assert f"faceapp play {out / 'mirror.csv'}" in page.status.text()
+    # the same folder again is refused, with the reason
+    assert page.start() is not None
+    qtbot.waitUntil(lambda: not page.running and bool(page.error), timeout=10000)
+    assert "already holds a mirror session" in page.error
+
+
+def test_window_has_the_page_and_esc_stops_it(qtbot, model_file):
+    """``faceapp.gui.pages`` builds the page through ``make_page``; the window's Esc reaches it and
+    its messages reach the Messages panel."""
+    from faceapp.gui.main_window import MainWindow
+
+    reg = registries()
+    w = MainWindow(reg.heads.get("simulated"), reg, remember=False, autostart=False)
+    qtbot.addWidget(w)
+    page = w.pages.show("mirror")
+    assert isinstance(page, MirrorPage)
+    _PAGES.append(page)
+    from faceapp.gui.screenshots import open_page
+
+    open_page(w, "mirror", model=str(model_file))          # what `faceapp gui --page mirror --model` does
+    assert page.form.model_edit.text() == str(model_file)
+    page.form.set_source(PERSON)
+    page.form.set_values({"calibrate_frames": 10})
+    assert page.start() is not None
+    qtbot.waitUntil(lambda: page.live.snapshot().rows > 5, timeout=20000)
+    w._escape()
+    qtbot.waitUntil(lambda: page.summary is not None, timeout=15000)
+    assert page.summary["ended"] == "stopped" and page.summary["eased_to_neutral"]
+    assert any(t.startswith("mirror: stopped") for t in w.messages.texts("info")), w.messages.texts()
+    w.shutdown()
+
+
+def test_frame_tap_keeps_the_pictures_of_the_last_frames():
+    """The rows carry no picture; the tap on the source finds a row's frame by its index."""
+    from faceapp.gui.mirror_run import FrameTap, picture
+    from faceapp.hardware.camera import Frame
+
+    class Source:
+        frame_count = None
+
+        def __init__(self):
+            self.i = 0
+
+        def read(self):
+            self.i += 1
+            return Frame(image=np.full((48, 64, 3), self.i, np.uint8), t=self.i / 30, index=self.i)
+
+        def describe(self):
+            return "counting"
+
+    tap = FrameTap(Source(), keep=3)
+    for _ in range(5):
+        tap.read()
+    assert tap.take(2) is None and tap.take(5).index == 5 and tap.describe() == "counting"
+    assert tap.frame_count is None
+    rgb = picture(tap.take(4))
+    assert rgb.shape == (48, 64, 3) and int(rgb[0, 0, 0]) == 4
+    assert picture(Frame(image=np.zeros((8, 8, 3), np.uint8))) is None     # sim-person:render=0's blank
