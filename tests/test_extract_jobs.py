@@ -167,3 +167,38 @@ def test_following_a_growing_recording_then_finishing_gives_the_same_file(datase
     res = extract_dataset(dataset, "dlib68", progress=False, jobs=2, chunk_rows=CHUNK)
     assert res.rows_before == 18 and res.complete
     assert _features(dataset) == _features(ref)
+
+
+def test_an_extractor_of_grey_levels_gets_frames_decoded_to_grey(template):
+    """dlib68 reads grey levels only (``reads_grey``): extraction decodes its frames straight to one
+    channel, the JPEG's luma, while an extractor without the flag still gets BGR frames."""
+    import cv2
+
+    from faceapp.data.dataset import Dataset
+    from faceapp.features.extraction import ChunkJob, _frame_paths, chunk_observations
+    from faceapp.features.extractor import Extractor
+    from faceapp.data.observation import Observation
+    from faceapp_dlib.extractor import Dlib68Extractor
+
+    class Seen(Extractor):
+        def __init__(self, grey: bool):
+            self.reads_grey, self.images = grey, []
+
+        def extract(self, frame):
+            self.images.append(frame.image)
+            return Observation.failed(frame=frame.index, timestamp=frame.t)
+
+    ds = Dataset.open(template)
+    paths = _frame_paths(ds)
+    job = ChunkJob(str(template), "seen", {}, 0, 6, 0)
+    seen = {}
+    for grey in (True, False):
+        ex = Seen(grey)
+        assert len(list(chunk_observations(job, ex, ds, paths))) == 6
+        assert {im.ndim for im in ex.images} == ({2} if grey else {3})
+        seen[grey] = ex.images
+    np.testing.assert_array_equal(seen[True][0], cv2.imread(str(paths[0]), cv2.IMREAD_GRAYSCALE))
+    # the luma is within a few grey levels of converting the colour picture
+    diff = np.abs(seen[True][0].astype(int) - cv2.cvtColor(seen[False][0], cv2.COLOR_BGR2GRAY).astype(int))
+    assert diff.mean() < 0.5 and diff.max() <= 8
+    assert Dlib68Extractor.reads_grey

@@ -118,13 +118,17 @@ def _require_frame(path: Path) -> None:
         raise UserError(f"frame file {path} is missing; the dataset is incomplete")
 
 
-def read_frame(path: Path | None) -> np.ndarray | None:
-    """A frame image as BGR uint8; ``None`` if the file exists but cannot be decoded, or if the row
-    keeps no pixels (``path`` is ``None``)."""
+def read_frame(path: Path | None, grey: bool = False) -> np.ndarray | None:
+    """A frame image as BGR uint8 (``grey``: one channel, for an extractor that reads grey levels
+    only, see :attr:`~faceapp.features.extractor.Extractor.reads_grey`); ``None`` if the file exists
+    but cannot be decoded, or if the row keeps no pixels (``path`` is ``None``)."""
     if path is None:
         return None
     _require_frame(path)
-    return read_image(path)  # refuses a frame above MAX_IMAGE_PIXELS before decoding it
+    import cv2
+
+    # refuses a frame above MAX_IMAGE_PIXELS before decoding it
+    return read_image(path, cv2.IMREAD_GRAYSCALE if grey else None)
 
 
 def plan_chunks(step: np.ndarray, chunk_rows: int = CHUNK_ROWS) -> list[tuple[int, int]]:
@@ -267,19 +271,24 @@ def _prime(ex: Extractor, paths: list[Path | None], times: np.ndarray, start: in
     for i in range(start):
         if seen >= need:
             break
-        img = read_frame(paths[i])
+        img = read_frame(paths[i], _reads_grey(ex))
         if img is not None and ex.extract(Frame(img, t=float(times[i]), index=i)).success:
             seen += 1
     ex.reset()
 
 
-def _prefetch(paths: list[Path | None], start: int, end: int) -> Iterator[tuple[int, np.ndarray | None]]:
+def _reads_grey(ex: Extractor) -> bool:
+    return bool(getattr(ex, "reads_grey", False))
+
+
+def _prefetch(paths: list[Path | None], start: int, end: int, grey: bool = False
+              ) -> Iterator[tuple[int, np.ndarray | None]]:
     """Frames decoded one ahead on a worker thread (OpenCV releases the GIL while decoding)."""
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="faceapp-extract-read") as pool:
-        pending = pool.submit(read_frame, paths[start]) if start < end else None
+        pending = pool.submit(read_frame, paths[start], grey) if start < end else None
         for i in range(start, end):
             img = pending.result()
-            pending = pool.submit(read_frame, paths[i + 1]) if i + 1 < end else None
+            pending = pool.submit(read_frame, paths[i + 1], grey) if i + 1 < end else None
             yield i, img
 
 
@@ -304,7 +313,7 @@ def chunk_observations(job: ChunkJob, ex: Extractor, ds: Dataset, paths: list[Pa
     before each frame)."""
     times = ds.samples().time
     _prime(ex, paths, times, job.start)
-    frames = _prefetch(paths, job.start, job.end)
+    frames = _prefetch(paths, job.start, job.end, _reads_grey(ex))
     try:
         for i, img in frames:
             if stop is not None and stop.is_set():

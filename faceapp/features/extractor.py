@@ -17,6 +17,10 @@ class Extractor:
     """Interface of a running extractor."""
 
     name = "base"
+    reads_grey = False
+    """True for an extractor that looks at grey levels only: a dataset's frames are then decoded
+    straight to one channel (JPEG's luma without its colour: ~4x cheaper than decoding colour and
+    converting, and within a grey level or two of that conversion)."""
 
     def extract(self, frame: Frame) -> Observation:
         """Features of one frame; a frame without a face gives ``success = False``, never raises."""

@@ -170,6 +170,7 @@ class Dlib68Extractor(Extractor):
     """dlib 68-point landmarks with tracking, pose, 3D landmarks and AU estimates (see module)."""
 
     name = "dlib68"
+    reads_grey = True   # HOG detection, the shape predictor and the NCC patches all work on grey
     aus_note = ("AU intensities from dlib68 are an estimate from landmark geometry relative to the "
                 "neutral face (see faceapp_dlib.aus), not OpenFace's trained AU models")
 
