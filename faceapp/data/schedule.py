@@ -33,6 +33,8 @@ learned actuators more evenly than independent draws).
 """
 from __future__ import annotations
 
+import functools
+
 import math
 import warnings
 from dataclasses import asdict, dataclass, field
@@ -127,8 +129,10 @@ class Schedule:
     def __iter__(self) -> Iterator[Step]:
         return iter(self.steps)
 
-    @property
+    @functools.cached_property
     def total_frames(self) -> int:
+        """Rows of the whole schedule (kept: the recorder's progress asks for it at every frame,
+        and summing 6,000 steps 18,000 times cost the demo's recording thread tens of seconds)."""
         return sum(s.frames for s in self.steps)
 
     @property
