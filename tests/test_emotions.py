@@ -94,9 +94,12 @@ def test_solve_raises_the_target_aus_and_skips_unmoved(au_data):
         v = np.array([values[a] for a in au_data.actuators])
         assert ((v >= head.mins[[head.index(a) for a in au_data.actuators]]) &
                 (v <= head.maxs[[head.index(a) for a in au_data.actuators]])).all()
-        got = solver.forward.predict(v) - base
+        got = solver.forward.predict(v)
         for au in reachable(b, au_data):
-            assert got[au_data.aus.index(au)] > 0.3, (name, au)
+            i = au_data.aus.index(au)
+            # rises, or is at its recorded maximum already (AU05 at neutral: the synthetic face's
+            # upper lid rests fully open)
+            assert got[i] > base[i] + 0.3 or got[i] > au_data.au_max[i] - 0.3, (name, au)
 
 
 def test_paper_method_and_intensity_on_the_head(dataset):

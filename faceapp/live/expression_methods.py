@@ -8,14 +8,27 @@ a head's learned actuators at full intensity.
     is clamped to the actuator limits.
 
 ``solve`` (ours)
-    The forward map actuators -> AUs (:mod:`faceapp.learn.forward`) is solved for the AU pattern by
-    bounded least squares (``scipy.optimize.least_squares``, trust-region reflective, within each
-    actuator's [min, max]).  Only the AUs the head moves count (the correlation analysis); each
-    residual is divided by the AU's training range, the expression's own AUs weigh
-    :data:`TARGET_WEIGHT` and the others (held at their minimum) :data:`OTHER_WEIGHT`, and a pull
-    toward neutral (:data:`PULL`, on values scaled to 0..1) keeps actuators that do not help at
-    rest.  Deterministic: it starts from neutral and from the :data:`STARTS` training holds whose
-    predicted AUs match the pattern best, and keeps the lowest cost.
+    The forward map actuators -> AUs (:mod:`faceapp.learn.forward`, a Gaussian process) is solved
+    for the AU pattern by bounded least squares (``scipy.optimize.least_squares``, trust-region
+    reflective, within each actuator's [min, max]).  Only the AUs the head moves count (the
+    correlation analysis).  Each AU is measured as its **level**, 0 at its training minimum and 1 at
+    its maximum.  The expression's own AUs (goal level ``k``: 1 for a single expression, the summed
+    weight in a blend) have the residual ``log((level + EPS) / (k + EPS))``, weighted
+    :data:`TARGET_WEIGHT`; every other moved AU (held at its minimum) has ``level``, weighted
+    :data:`OTHER_WEIGHT`; a pull toward neutral (:data:`PULL`, on values scaled to 0..1) keeps
+    actuators that do not help at rest.  Deterministic: it starts from neutral and from the
+    :data:`STARTS` training holds whose predicted AUs match the pattern best, and keeps the lowest
+    cost.
+
+    Why the logarithm (a plain ``level - k`` residual was used before): an expression is its AUs
+    *together*.  When two of them pull the same actuators opposite ways (sadness's AU1 raises the
+    brows, its AU4 lowers them; on this head AU1+4 is brows raised *and* drawn together, each AU
+    only part-way), the faces the head can make bow inward between "all AU1" and "all AU4", and a
+    squared linear shortfall is then smallest at a corner: AU4 at its maximum and AU1 absent, which
+    is not sadness.  On the log scale an absent AU costs ``log(EPS / (1 + EPS))² ≈ 5.7`` and a
+    half-reached one ``0.5``, so the solver prefers every AU part-way to one AU fully (a geometric
+    mean rather than a sum); with reachable goals the optimum is the same (every residual 0).
+    :data:`EPS` = 0.1 bounds the cost of an absent AU.
 
 Both give a ``{actuator: value}`` mapping over the learned actuators; the AUs of the expression that
 the head can move are ``reachable`` (the same for both, so their results compare).
@@ -38,6 +51,7 @@ TARGET_WEIGHT = 1.0
 OTHER_WEIGHT = 0.5
 PULL = 0.02
 STARTS = 3
+EPS = 0.1
 
 
 def reachable(blend: Blend, data: AuData) -> list[str]:
@@ -59,23 +73,30 @@ class SolveMethod:
         head = data.head
         self.u_neutral = self.forward.scale(np.array([head.actuator(a).neutral for a in data.actuators]))
         self.u_train = self.forward.scale(data.Y)
-        self.describe = {"forward_model": "degree-2 polynomial ridge, actuators -> AUs",
-                         "forward_cv_r2": self.forward.cv_r2, "pull": self.pull}
+        self.describe = {"forward_model": "Gaussian process (ARD RBF + noise), actuators -> AUs",
+                         "forward_cv_r2": self.forward.cv_r2, "pull": self.pull, "eps": EPS}
+
+    def residuals(self, blend: Blend, au: np.ndarray) -> np.ndarray:
+        """The AU residuals (see the module docstring) of predicted AUs ``au`` ``(n, moved)``."""
+        moved = [self.data.aus[c] for c in self.cols]
+        goal = blend.weights()
+        k = np.array([goal.get(a, 0.0) for a in moved])
+        target = k > 0
+        level = (np.atleast_2d(au) - self.lo) / self.span
+        log_level = np.log((np.maximum(level, 0.0) + EPS) / (k + EPS))
+        return np.where(target, TARGET_WEIGHT * log_level, OTHER_WEIGHT * level)
 
     def full_values(self, blend: Blend) -> dict[str, float]:
         from scipy.optimize import least_squares
 
-        moved = [self.data.aus[c] for c in self.cols]
-        target = blend.pattern(moved, self.lo, self.lo + self.span)
-        weights = np.array([TARGET_WEIGHT if a in blend.target_aus else OTHER_WEIGHT for a in moved])
         pull = np.sqrt(self.pull)
 
         def residuals(u: np.ndarray) -> np.ndarray:
             au = self.forward.predict_scaled(u)[0][self.cols]
-            return np.concatenate([weights * (au - target) / self.span, pull * (u - self.u_neutral)])
+            return np.concatenate([self.residuals(blend, au)[0], pull * (u - self.u_neutral)])
 
         pred = self.forward.predict_scaled(self.u_train)[:, self.cols]
-        fit = (((pred - target) / self.span * weights) ** 2).sum(axis=1)
+        fit = (self.residuals(blend, pred) ** 2).sum(axis=1)
         starts = [self.u_neutral] + [self.u_train[i] for i in np.argsort(fit, kind="stable")[:STARTS]]
         best = None
         for u0 in starts:

@@ -22,7 +22,7 @@ AU04   brow lowerer             brows 17-26 drop towards the eyes, plus inner br
 AU05   upper lid raiser         eye opening grows (lids 37/41, 38/40, 43/47, 44/46)                 0.06
 AU06   cheek raiser             lower lids 40, 41, 46, 47 rise towards the eye line                 0.05
 AU07   lid tightener            eye opening shrinks (fraction of the neutral opening)               0.5
-AU09   nose wrinkler            nose shortens: nasion 27 to subnasale 33                            0.06
+AU09   nose wrinkler            alae 31, 35 rise towards the nose bridge 29                         0.06
 AU10   upper lip raiser         upper lip 51 rises towards the subnasale 33                         0.08
 AU12   lip corner puller        mouth corners 48, 54 rise against the lip centre, and widen         0.12
 AU14   dimpler                  mouth widens (48-54) while the red lips thin                        0.12
@@ -34,6 +34,20 @@ AU25   lips part                inner lips 62-66 apart (absolute: a closed mouth
 AU26   jaw drop                 chin 8 moves away from the subnasale 33                             0.35
 AU45   blink                    eye opening below 70 % of neutral; 5 when fully shut                0.7
 =====  =======================  ==================================================================  ====
+
+Two choices checked against the simulated head's ground truth (the correlation of the estimate
+with the simulator's AU, over the 200 hold-averaged random holds of a ``faceapp demo`` dataset):
+
+- **AU04** adds its two cues, each only when present (``max(0, drop) + max(0, closing / 2)``),
+  instead of summing signed changes.  FACS scores AU04 on either sign; in AU1+4 (sadness, fear)
+  the inner brows rise while drawn together, and a signed sum lets the rise cancel the closing:
+  of the 171 holds where the simulator makes both AU1 and AU4, 2 had both estimates above 0.1
+  (now 24).  r 0.44 -> 0.63.
+- **AU09** measures the alae (31, 35) rising towards the nose bridge (29), not the distance of
+  nasion 27 to subnasale 33: dlib's nasion follows the brows (a brow raise lifts it ~5 px on the
+  simulated head, whose nasion does not move), so that distance read brow lowering as a nose
+  wrinkle and missed the alar lift that FACS names first for AU9.  (The eye line as reference is
+  no better: dlib's eye corners follow the closing lids.)  r 0.16 -> 0.58.
 """
 from __future__ import annotations
 
@@ -42,7 +56,7 @@ import numpy as np
 from faceapp.data.observation import AU_NAMES
 from faceapp.features import landmarks as lm
 
-MEASURES = ("brow_inner", "brow_outer", "brow_all", "brow_gap", "eye_open", "lower_lid", "nose_len",
+MEASURES = ("brow_inner", "brow_outer", "brow_all", "brow_gap", "eye_open", "lower_lid", "alae",
             "upper_lip", "mouth_w", "corner_elev", "lip_thick", "lip_gap", "chin_lip", "jaw")
 """The geometric measures, each in IOD units (see the module table)."""
 
@@ -70,7 +84,7 @@ def measures(frontal: np.ndarray) -> np.ndarray:
         abs(x[22] - x[21]),                                              # brow_gap
         np.mean([y[41] - y[37], y[40] - y[38], y[47] - y[43], y[46] - y[44]]),  # eye_open
         y[list(lm.LOWER_LIDS)].mean() - eye_y,                           # lower_lid (down +)
-        y[33] - y[27],                                                   # nose_len
+        y[[31, 35]].mean() - y[29],                                      # alae (below 29: +)
         y[51] - y[33],                                                   # upper_lip
         abs(x[54] - x[48]),                                              # mouth_w
         lip_mid - 0.5 * (y[48] + y[54]),                                 # corner_elev (up +)
@@ -91,11 +105,11 @@ def intensities(m: np.ndarray, neutral: np.ndarray) -> np.ndarray:
     raw = {
         "AU01": d["brow_inner"],
         "AU02": d["brow_outer"],
-        "AU04": -d["brow_all"] - 0.5 * d["brow_gap"],
+        "AU04": max(0.0, -d["brow_all"]) + max(0.0, -0.5 * d["brow_gap"]),
         "AU05": d["eye_open"],
         "AU06": -d["lower_lid"],
         "AU07": 1.0 - open_frac,
-        "AU09": -d["nose_len"],
+        "AU09": -d["alae"],
         "AU10": -d["upper_lip"],
         "AU12": d["corner_elev"] + 0.5 * d["mouth_w"],
         "AU14": d["mouth_w"] - d["lip_thick"] - max(0.0, d["corner_elev"]),
