@@ -106,10 +106,20 @@ def test_each_alignment_follows_the_person(model_file, alignment):
     assert same["rmse_mean"] < 0.6 * same["baseline_rmse_mean"], same["rmse"]
     other = _person_run(model_file, 1, alignment)
     raw = _person_run(model_file, 1, "none")
-    if alignment in ("minmax", "displacement", "procrustes+minmax"):
+    if alignment in ("minmax", "displacement", "procrustes+minmax", "displacement+minmax"):
         assert other["rmse_mean"] < 0.8 * other["baseline_rmse_mean"]
         assert other["rmse_mean"] < raw["rmse_mean"]
     assert set(other["rmse"]) == set(load_model(model_file).actuators)
+
+
+def test_minmax_reads_the_other_faces_larger_amplitude(model_file):
+    """Identity 1 moves 1.3x as far as the robot: MinMax's shared gain grows well beyond the one it
+    settles at on the robot's own face, and the error on the other face stays near the own face's."""
+    same = _person_run(model_file, 0, "minmax")
+    other = _person_run(model_file, 1, "minmax")
+    g0, g1 = same["alignment_state"]["minmax"]["gain"], other["alignment_state"]["minmax"]["gain"]
+    assert g1 > g0 + 0.1, (g0, g1)
+    assert other["rmse_mean"] < 1.3 * same["rmse_mean"], (other["rmse_mean"], same["rmse_mean"])
 
 
 def test_calibration_takes_the_first_frames_and_is_saved(model_file, tmp_path):

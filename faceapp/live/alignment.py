@@ -11,10 +11,18 @@ before prediction.  Methods (``--alignment``):
     the paper's (Heisler & Becker-Asano 2024, after Auflem et al. 2022): each feature is mapped
     linearly from the human's range to the robot's training range (the model file's
     ``feature_ranges``).  Live, the human's range is not known in advance; it starts as the
-    robot's range moved onto the human's neutral (and scaled by the ratio of face sizes), so before
-    the human has shown anything the method is a displacement from the neutral, and it widens to
-    every value the human shows (an extreme counts once it is seen in two frames in a row, so a
-    one-frame tracking glitch cannot stretch the range for the rest of the session).
+    robot's range moved onto the human's neutral (and scaled by the ratio of face sizes, the
+    eye-centre distances), so before the human has shown anything the method is a displacement
+    from the neutral, and it widens to every value the human shows (an extreme counts once it is
+    seen in two frames in a row, so a one-frame tracking glitch cannot stretch the range for the
+    rest of the session).  A person who moves more than the robot (a larger *amplitude*) moves
+    every feature more, but a feature's own range only widens once the person has shown that
+    feature's extreme, and widening each feature by a different amount bends the vector the model
+    sees out of the shape it learnt.  So the widening is also read as one shared **gain**: the
+    90th percentile (:data:`GAIN_QUANTILE`) of how far the features' ranges outgrew the prior,
+    between 1 and :data:`GAIN_MAX`; every feature's range is at least the prior widened by the gain.
+    (Measured in docs/MIRROR.md: on a simulated person with 1.3x amplitudes the gain reaches 1.33
+    and the error falls from 47.5 to 42.0; on the robot's own face it stays near 1.1.)
 ``procrustes``
     the paper's landmark alignment (after Eskimez et al. 2020): 3D landmarks centred and de-rotated
     by the head pose, then a similarity Procrustes fit (scale, rotation, translation) onto the
@@ -57,6 +65,14 @@ ALIGNMENTS: tuple[str, ...] = ("none", "minmax", "procrustes", "displacement", "
                                "displacement+minmax")
 PROCRUSTES_POINTS: tuple[int, ...] = EYE_CORNERS + NOSE_BRIDGE
 DEFAULT_ALIGNMENT = "minmax"
+GAIN_QUANTILE = 90.0
+"""MinMax's shared gain: this percentile of how far the features' observed ranges outgrew the prior."""
+GAIN_MAX = 1.5
+"""... and at most this: a real face's tracking noise and head motion widen some features' ranges far
+more than its expressions do (2.3x on the OpenFace demo file), and a gain that large would flatten
+the robot's mouth (mouth-opening r 0.84 instead of 0.86)."""
+MINMAX_SIZE = "face"
+"""MinMax's prior scale: ``face`` (one ratio of face sizes) or ``feature`` (:func:`per_feature_scale`)."""
 """Chosen by the comparison in the README ("Mirror a face"): best sim-person RMSE across identities
 with distances and landmarks, and the best human descriptor correlations."""
 
@@ -236,6 +252,9 @@ class Displacement(Stage):
 class MinMax(Stage):
     name = "minmax"
     needs_human = True
+    gain_quantile = GAIN_QUANTILE
+    gain_max = GAIN_MAX
+    size = MINMAX_SIZE
 
     def start(self, ctx: Context) -> None:
         if ctx.ranges is None:
@@ -243,21 +262,33 @@ class MinMax(Stage):
         lo, hi = (np.asarray(r, dtype=float) for r in ctx.ranges)
         self.r_lo, self.r_hi = lo, hi
         prep = ctx.prep or (lambda o: o)
-        h_neutral = ctx.features(prep(ctx.human.observation()))
+        # the human's neutral goes through the stages before this one; the robot's is the target
+        # they align to and goes through none of them
+        h_obs = prep(ctx.human.observation())
+        h_neutral = ctx.features(h_obs)
         if ctx.robot is not None:
-            r_neutral = ctx.features(prep(ctx.robot.observation()))
+            r_neutral = ctx.features(ctx.robot.observation())
         else:
             r_neutral = (lo + hi) / 2
         k: float | np.ndarray = 1.0
         if ctx.lengths and ctx.robot is not None and ctx.robot.iod > 0:
-            k = per_feature_scale(h_neutral, r_neutral, float(_iod_of(prep(ctx.human.observation()))
-                                                           / _iod_of(prep(ctx.robot.observation()))))
+            ratio = float(_iod_of(h_obs) / _iod_of(ctx.robot.observation()))
+            k = per_feature_scale(h_neutral, r_neutral, ratio) if self.size == "feature" else ratio
         self.k = k
-        self.h_lo = h_neutral + (lo - r_neutral) * k
-        self.h_hi = h_neutral + (hi - r_neutral) * k
-        self.prior_span = self.h_hi - self.h_lo
-        self._prev: np.ndarray | None = None
+        self.h_neutral = h_neutral
+        # the prior: the robot's range moved onto the human's neutral, scaled by face size
+        self.p_lo = h_neutral + (lo - r_neutral) * k
+        self.p_hi = h_neutral + (hi - r_neutral) * k
+        self.h_lo, self.h_hi = self.p_lo.copy(), self.p_hi.copy()
+        self.prior_span = self.p_hi - self.p_lo
         self._span = np.where(hi - lo > 0, hi - lo, 0.0)
+        # the gain is read from the features that move (the widest three quarters of the training range)
+        self._moving = np.flatnonzero((self._span >= np.percentile(self._span, 25)) & (self.prior_span > 0)) \
+            if self._span.size else np.zeros(0, dtype=np.int64)
+        self._inv_prior = 1.0 / self.prior_span[self._moving]
+        self._kth = int(round(self.gain_quantile / 100 * (self._moving.size - 1))) if self._moving.size else -1
+        self._prev: np.ndarray | None = None
+        self.gain = 1.0
 
     def features(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)
@@ -268,15 +299,23 @@ class MinMax(Stage):
             # an extreme counts once two frames in a row reach it
             np.maximum(self.h_hi, np.minimum(x, self._prev), out=self.h_hi)
             np.minimum(self.h_lo, np.maximum(x, self._prev), out=self.h_lo)
+            if self._kth >= 0:
+                growth = (self.h_hi[self._moving] - self.h_lo[self._moving]) * self._inv_prior
+                self.gain = float(min(max(np.partition(growth, self._kth)[self._kth], 1.0), self.gain_max))
         self._prev = x
-        span = self.h_hi - self.h_lo
+        # each feature's range: what the human showed of it, and at least the prior widened by the
+        # shared gain (so a feature not yet seen at its extreme is scaled like the others)
+        lo = np.minimum(self.h_lo, self.h_neutral + (self.p_lo - self.h_neutral) * self.gain)
+        hi = np.maximum(self.h_hi, self.h_neutral + (self.p_hi - self.h_neutral) * self.gain)
+        span = hi - lo
         with np.errstate(divide="ignore", invalid="ignore"):
-            y = self.r_lo + (x - self.h_lo) * np.where(span > 0, self._span / span, 0.0)
+            y = self.r_lo + (x - lo) * np.where(span > 0, self._span / span, 0.0)
         return y
 
     def state(self) -> dict[str, Any]:
         grown = (self.h_hi - self.h_lo) / np.where(self.prior_span > 0, self.prior_span, 1.0)
-        return {"scale_median": float(np.median(self.k)), "range_growth_median": float(np.median(grown))}
+        return {"scale_median": float(np.median(self.k)), "range_growth_median": float(np.median(grown)),
+                "gain": round(self.gain, 4)}
 
 
 SCALE_LIMITS = (0.6, 1.6)

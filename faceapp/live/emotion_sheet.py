@@ -8,6 +8,8 @@ import cv2
 import numpy as np
 
 TILE_W = 300
+NOTE_SCALE = 0.33
+NOTE_LINE = 13
 MARGIN = 0.45
 """Crop margin around the landmarks' bounding box, as a fraction of its size."""
 
@@ -33,18 +35,31 @@ def contact_sheet(tiles: Sequence[tuple[str, str, np.ndarray]], box: tuple[int, 
     first = tiles[0][2]
     x0, y0, x1, y1 = box or (0, 0, first.shape[1], first.shape[0])
     th = int(round(TILE_W * (y1 - y0) / max(1, x1 - x0)))
-    bar, head = 44, (30 if title else 0)
+    notes = [wrap(note, TILE_W - 12, NOTE_SCALE) for _, note, _ in tiles]
+    bar, head = 30 + NOTE_LINE * max(1, max(len(n) for n in notes)), (30 if title else 0)
     rows = (len(tiles) + columns - 1) // columns
     canvas = np.full((head + rows * (th + bar), columns * TILE_W, 3), 255, np.uint8)
     font = cv2.FONT_HERSHEY_SIMPLEX
     if title:
         cv2.putText(canvas, title, (8, 21), font, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
-    for k, (label, note, img) in enumerate(tiles):
+    for k, (label, _note, img) in enumerate(tiles):
         r, c = divmod(k, columns)
         small = cv2.resize(img[y0:y1, x0:x1], (TILE_W, th), interpolation=cv2.INTER_AREA)
         top, left = head + r * (th + bar), c * TILE_W
         canvas[top:top + th, left:left + TILE_W] = small
         cv2.putText(canvas, label, (left + 6, top + th + 17), font, 0.55, (20, 20, 20), 1, cv2.LINE_AA)
-        if note:
-            cv2.putText(canvas, note[:60], (left + 6, top + th + 36), font, 0.33, (60, 60, 60), 1, cv2.LINE_AA)
+        for i, line in enumerate(notes[k]):
+            cv2.putText(canvas, line, (left + 6, top + th + 36 + i * NOTE_LINE), font, NOTE_SCALE, (60, 60, 60), 1,
+                        cv2.LINE_AA)
     return canvas
+
+
+def wrap(text: str, width: int, scale: float) -> list[str]:
+    """``text`` in lines of whole words that fit ``width`` pixels (a long AU list is not cut off)."""
+    lines: list[str] = []
+    for word in text.split():
+        if lines and cv2.getTextSize(f"{lines[-1]} {word}", cv2.FONT_HERSHEY_SIMPLEX, scale, 1)[0][0] <= width:
+            lines[-1] = f"{lines[-1]} {word}"
+        else:
+            lines.append(word)
+    return lines
