@@ -72,6 +72,8 @@ class SourceBox(QGroupBox):
         self.browse = QPushButton("Browse…")
         self.summary = QLabel("no dataset chosen")
         self.summary.setWordWrap(True)
+        # room for the dataset's summary from the start, so the controls below do not move
+        self.summary.setMinimumHeight(4 * self.summary.fontMetrics().lineSpacing() + 4)
         self.method = QComboBox()
         for key, text, tip in methods:
             self.method.addItem(text, key)

@@ -72,6 +72,8 @@ class MirrorForm(QWidget):
         self.session_form.addRow(self.record, with_browse(self.out_edit, self._browse_out))
         self.model_info = QLabel("")
         self.model_info.setWordWrap(True)
+        # room for the model's two lines from the start, so Start does not move when they appear
+        self.model_info.setMinimumHeight(2 * self.model_info.fontMetrics().lineSpacing() + 4)
         self.model_info.setStyleSheet("color: #555;")
 
         self.fields: dict[str, QWidget] = {}
