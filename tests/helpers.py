@@ -101,3 +101,64 @@ def make_distribution(root: Path, dist: str, module: str, body: str) -> None:
     info.mkdir()
     (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 1.0\n")
     (info / "entry_points.txt").write_text(f"[faceapp]\n{module} = {module}\n")
+
+
+def gaps_while(qtbot, until, timeout_ms: int) -> list[float]:
+    """Event-loop gaps (s) between ticks of a 10 ms timer until ``until()`` holds."""
+    import time
+
+    from PySide6.QtCore import QTimer
+
+    ticks: list[float] = []
+    timer = QTimer()
+    timer.setInterval(10)
+    timer.timeout.connect(lambda: ticks.append(time.perf_counter()))
+    timer.start()
+    try:
+        qtbot.waitUntil(until, timeout=timeout_ms)
+    finally:
+        timer.stop()
+    return [b - a for a, b in zip(ticks, ticks[1:])]
+
+
+def settled_truth(head, pose):
+    """The simulated head's ground truth two seconds after ``pose`` was commanded."""
+    from faceapp.util.clock import VirtualClock
+    from faceapp_head_sim.world import SimWorld
+
+    world = SimWorld(head, clock=VirtualClock(), seed=0)
+    world.command(pose)
+    world.clock.sleep(2.0)
+    return world.truth()
+
+
+def tiny_mirror_model(poses: int, seed: int):
+    """A distances + ridge model of the simulated head, trained on the ground truth of ``poses``
+    settled random poses (landmarks with 0.5 mm of extractor-like noise): ``(estimator, meta)``
+    for :func:`faceapp.learn.modelfile.save_model`, fast enough for any test."""
+    from faceapp.features import kinds
+    from faceapp.hardware.rig import resolve_head
+    from faceapp.learn.neutral import eye_centre_distance
+    from faceapp.learn.training import fit_model
+
+    head = resolve_head("simulated")
+    rng = np.random.default_rng(seed)
+    learned = [head.index(n) for n in head.learned_names]
+    X, Y = [], []
+    for _ in range(poses):
+        pose = head.neutral.copy()
+        pose[learned] = rng.uniform(0, 255, len(learned))
+        truth = settled_truth(head, pose)
+        truth.landmarks_3d = truth.landmarks_3d + rng.normal(0, 0.5, truth.landmarks_3d.shape)
+        X.append(kinds.build("distances", truth)[0])
+        Y.append(pose[learned])
+    X, Y = np.array(X), np.array(Y)
+    neutral = settled_truth(head, head.neutral)
+    front = kinds.frontal_landmarks(neutral.landmarks_3d, neutral.pose_r)[0]
+    meta = {"head_name": head.name, "head": head.to_dict(), "actuators": head.learned_names,
+            "feature_kind": "distances", "transfers": True, "extractor": "sim", "model": "ridge",
+            "feature_names": kinds.feature_names("distances"), "n_features": X.shape[1],
+            "feature_ranges": {"min": X.min(axis=0).tolist(), "max": X.max(axis=0).tolist()},
+            "neutral": {"landmarks": front.tolist(), "aus": neutral.aus.tolist(), "pose_r": neutral.pose_r.tolist(),
+                        "iod": eye_centre_distance(front), "frames": 1}}
+    return fit_model("ridge", X, Y).estimator, meta

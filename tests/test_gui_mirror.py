@@ -8,7 +8,6 @@ neutral phase and a 10-frame calibration keep each session to a second or two.
 """
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -16,55 +15,23 @@ import pytest
 pytest.importorskip("PySide6")
 pytest.importorskip("pytestqt")
 
-from PySide6.QtCore import QTimer  # noqa: E402
 
-from faceapp.features import kinds  # noqa: E402
 from faceapp.gui.mirror_page import MirrorPage  # noqa: E402
 from faceapp.hardware.rig import resolve_head  # noqa: E402
 from faceapp.learn.modelfile import save_model  # noqa: E402
-from faceapp.learn.neutral import eye_centre_distance  # noqa: E402
-from faceapp.learn.training import fit_model  # noqa: E402
 from faceapp.live.mirror_files import STAGES  # noqa: E402
 from faceapp.live.mirror_settings import MIRROR_PARAMS  # noqa: E402
 from faceapp.live.playback import read_pose_stream  # noqa: E402
 from faceapp.plugins import registries  # noqa: E402
-from faceapp.util.clock import VirtualClock  # noqa: E402
+from helpers import gaps_while, tiny_mirror_model  # noqa: E402
 
 PERSON = "sim-person:identity=1,render=0,neutral=0.4,hold=0.3,neck=0"
 
 
-def _settled_truth(head, pose):
-    from faceapp_head_sim.world import SimWorld
-
-    world = SimWorld(head, clock=VirtualClock(), seed=0)
-    world.command(pose)
-    world.clock.sleep(2.0)
-    return world.truth()
-
-
 @pytest.fixture(scope="module")
 def model_file(tmp_path_factory):
-    head = resolve_head("simulated")
-    rng = np.random.default_rng(11)
-    learned = [head.index(n) for n in head.learned_names]
-    X, Y = [], []
-    for _ in range(60):
-        pose = head.neutral.copy()
-        pose[learned] = rng.uniform(0, 255, len(learned))
-        truth = _settled_truth(head, pose)
-        truth.landmarks_3d = truth.landmarks_3d + rng.normal(0, 0.5, truth.landmarks_3d.shape)
-        X.append(kinds.build("distances", truth)[0])
-        Y.append(pose[learned])
-    X, Y = np.array(X), np.array(Y)
-    neutral = _settled_truth(head, head.neutral)
-    front = kinds.frontal_landmarks(neutral.landmarks_3d, neutral.pose_r)[0]
-    meta = {"head_name": head.name, "head": head.to_dict(), "actuators": head.learned_names,
-            "feature_kind": "distances", "transfers": True, "extractor": "sim", "model": "ridge",
-            "feature_names": kinds.feature_names("distances"), "n_features": X.shape[1],
-            "feature_ranges": {"min": X.min(axis=0).tolist(), "max": X.max(axis=0).tolist()},
-            "neutral": {"landmarks": front.tolist(), "aus": neutral.aus.tolist(), "pose_r": neutral.pose_r.tolist(),
-                        "iod": eye_centre_distance(front), "frames": 1}}
-    return save_model(tmp_path_factory.mktemp("gui_mirror") / "tiny.faceapp", fit_model("ridge", X, Y).estimator, meta)
+    est, meta = tiny_mirror_model(60, seed=11)
+    return save_model(tmp_path_factory.mktemp("gui_mirror") / "tiny.faceapp", est, meta)
 
 
 _PAGES: list[MirrorPage] = []
@@ -88,20 +55,6 @@ def make_page(qtbot, model_file=None, source: str = PERSON, **values) -> MirrorP
     page.form.set_source(source)
     page.form.set_values({"calibrate_frames": 10, **values})
     return page
-
-
-def gaps_while(qtbot, until, timeout_ms: int) -> list[float]:
-    """Event-loop gaps (s) between ticks of a 10 ms timer until ``until()`` holds."""
-    ticks: list[float] = []
-    timer = QTimer()
-    timer.setInterval(10)
-    timer.timeout.connect(lambda: ticks.append(time.perf_counter()))
-    timer.start()
-    try:
-        qtbot.waitUntil(until, timeout=timeout_ms)
-    finally:
-        timer.stop()
-    return [b - a for a, b in zip(ticks, ticks[1:])]
 
 
 def test_form_comes_from_the_declarations(qtbot):

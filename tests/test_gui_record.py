@@ -23,6 +23,7 @@ from faceapp.gui.record_page import (PAGE_CAMERA, PAGE_DONE, PAGE_OUTPUT, PAGE_P
                                      RecordWizard)
 from faceapp.gui.worker import Worker  # noqa: E402
 from faceapp.plugins import registries  # noqa: E402
+from helpers import gaps_while  # noqa: E402
 
 TINY = {"random_frames": 2, "hold_frames": 1, "interp_steps": 1}
 TINY_ROWS = 12   # 6 neutral + 2 random holds of 1 frame, 2 x 2 x 1 interpolation frames
@@ -35,20 +36,6 @@ def make_wizard(qtbot) -> RecordWizard:
     w.resize(1100, 800)
     w.show()
     return w
-
-
-def gaps_while(qtbot, until, timeout_ms: int) -> list[float]:
-    """Event-loop gaps (s) between ticks of a 10 ms timer until ``until()`` holds."""
-    ticks: list[float] = []
-    timer = QTimer()
-    timer.setInterval(10)
-    timer.timeout.connect(lambda: ticks.append(time.perf_counter()))
-    timer.start()
-    try:
-        qtbot.waitUntil(until, timeout=timeout_ms)
-    finally:
-        timer.stop()
-    return [b - a for a, b in zip(ticks, ticks[1:])]
 
 
 def test_protocol_form_comes_from_the_declarations(qtbot):

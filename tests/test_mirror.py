@@ -16,59 +16,24 @@ import pytest
 
 from faceapp.data.featurefile import read_features
 from faceapp.data.featurewriter import write_features
-from faceapp.features import kinds
 from faceapp.hardware.camera import Frame, FrameSource
-from faceapp.hardware.rig import open_camera, open_transport, resolve_head
+from faceapp.hardware.rig import open_camera, resolve_head
 from faceapp.learn.modelfile import Model, load_model, save_model
-from faceapp.learn.neutral import eye_centre_distance
-from faceapp.learn.training import fit_model
 from faceapp.live.alignment import ALIGNMENTS, NeutralFace
 from faceapp.live.feed import Feed
-from faceapp.live.mirror import MirrorLoop
-from faceapp.live.mirror_files import MirrorFiles
 from faceapp.live.mirror_job import check_model, open_session, run_session
 from faceapp.live.mirror_settings import MIRROR_PARAMS, MirrorSettings
 from faceapp.live.smoothing import Ema, OneEuro
-from faceapp.plugins import registries
-from faceapp.util.clock import RealClock, VirtualClock
+from faceapp.util.clock import RealClock
 from faceapp.util.errors import TransportError, UserError
+from helpers import tiny_mirror_model
 
 OPENFACE_DEMO = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "openface" / "openface_demo.csv"
 
 
-def _settled_truth(head, pose):
-    from faceapp_head_sim.world import SimWorld
-
-    world = SimWorld(head, clock=VirtualClock(), seed=0)
-    world.command(pose)
-    world.clock.sleep(2.0)
-    return world.truth()
-
-
 @pytest.fixture(scope="module")
 def model_meta():
-    head = resolve_head("simulated")
-    rng = np.random.default_rng(7)
-    learned = [head.index(n) for n in head.learned_names]
-    X, Y = [], []
-    for _ in range(120):
-        pose = head.neutral.copy()
-        pose[learned] = rng.uniform(0, 255, len(learned))
-        truth = _settled_truth(head, pose)
-        truth.landmarks_3d = truth.landmarks_3d + rng.normal(0, 0.5, truth.landmarks_3d.shape)  # extractor noise
-        X.append(kinds.build("distances", truth)[0])
-        Y.append(pose[learned])
-    X, Y = np.array(X), np.array(Y)
-    fitted = fit_model("ridge", X, Y)
-    neutral = _settled_truth(head, head.neutral)
-    front = kinds.frontal_landmarks(neutral.landmarks_3d, neutral.pose_r)[0]
-    meta = {"head_name": head.name, "head": head.to_dict(), "actuators": head.learned_names,
-            "feature_kind": "distances", "transfers": True, "extractor": "sim",
-            "feature_names": kinds.feature_names("distances"), "n_features": X.shape[1],
-            "feature_ranges": {"min": X.min(axis=0).tolist(), "max": X.max(axis=0).tolist()},
-            "neutral": {"landmarks": front.tolist(), "aus": neutral.aus.tolist(), "pose_r": neutral.pose_r.tolist(),
-                        "iod": eye_centre_distance(front), "frames": 1}}
-    return fitted.estimator, meta
+    return tiny_mirror_model(120, seed=7)
 
 
 @pytest.fixture(scope="module")
