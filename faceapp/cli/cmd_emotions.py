@@ -8,8 +8,7 @@ from pathlib import Path
 
 from faceapp.cli.common import add_head_options, head_from_args, load, print_json
 from faceapp.hardware.capture import check_image_out
-from faceapp.live.expression_methods import METHODS
-from faceapp.live.expressions import load_table, user_table_path
+from faceapp.live.expressions import METHODS, load_table, user_table_path
 from faceapp.util.errors import UserError
 
 

@@ -39,7 +39,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence, Union
 
 import numpy as np
-from scipy.spatial.distance import pdist
 
 from faceapp.util.errors import UserError
 from faceapp.features.facemodel import euler_to_matrix
@@ -172,6 +171,8 @@ def pairwise_distances(landmarks_3d: np.ndarray) -> np.ndarray:
     One ``scipy.spatial.distance.pdist`` per frame (about 0.02 ms each) is faster than one big
     vectorised difference, which has to build an ``(n, 2278, 3)`` temporary.
     """
+    from scipy.spatial.distance import pdist   # here: scipy.spatial takes 0.2 s to import, the CLI's start needs none
+
     lm = np.asarray(landmarks_3d, dtype=float).reshape(-1, N_LANDMARKS, 3)
     out = np.empty((lm.shape[0], N_PAIRS))
     for i in range(lm.shape[0]):

@@ -43,10 +43,10 @@ import numpy as np
 from faceapp.learn.correlation_stats import au_names_of
 from faceapp.learn.forward import AuData, ForwardModel, forward_from_data
 from faceapp.learn.modelfile import Model, load_model
+from faceapp.live.expressions import METHODS  # noqa: F401 - the names, where the methods are
 from faceapp.live.expressions import Blend
 from faceapp.util.errors import UserError
 
-METHODS = ("paper", "solve")
 TARGET_WEIGHT = 1.0
 OTHER_WEIGHT = 0.5
 PULL = 0.02

@@ -33,6 +33,10 @@ from faceapp.util.errors import FileProblemsError, UserError
 from faceapp.util.paths import config_dir
 from faceapp.util.untrusted import parse_toml, read_regular_text
 
+METHODS = ("paper", "solve")
+"""The ways of turning an expression into actuator values (:mod:`faceapp.live.expression_methods`);
+here, in the light table module, so the command line can offer them without importing the models."""
+
 USER_FILE = "expressions.toml"
 MAX_TABLE_BYTES = 1 << 20
 NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,63}$")
