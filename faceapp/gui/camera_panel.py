@@ -274,31 +274,33 @@ class CameraPanel(QWidget):
                 self.figures.setText("camera stopped")
             return
         st = self.worker.stats()
-        parts = [f"view {self.view.display_fps():.1f} fps", f"camera {st.camera_fps:.1f} fps"]
+        # (priority, text) in display order; what does not fit goes, least important first
+        parts: list[tuple[int, str]] = []
+        if self.worker.paused:
+            parts.append((0, "paused"))
+        meta = getattr(self.worker.latest().frame, "meta", None) or {}
+        if "position" in meta and meta.get("count"):
+            where = f"frame {int(meta['position']) + 1}/{int(meta['count'])}"
+            parts.append((1, f"{where} {meta['file']}" if meta.get("file") else where))
+        parts += [(5, f"view {self.view.display_fps():.1f} fps"), (4, f"camera {st.camera_fps:.1f} fps")]
         name = self.worker.extractor_name
         if name:
             ms = "–" if math.isnan(st.extractor_ms) else f"{st.extractor_ms:.1f}"
             obs = self.view.last_observation
-            face = "face found" if obs is not None and obs.success else "no face"
-            parts.append(f"{name} {ms} ms/frame")
-            parts.append(face)
-        meta = getattr(self.worker.latest().frame, "meta", None) or {}
-        if "position" in meta and meta.get("count"):
-            where = f"frame {int(meta['position']) + 1}/{int(meta['count'])}"
-            parts.insert(0, f"{where} {meta['file']}" if meta.get("file") else where)
-        if self.worker.paused:
-            parts.insert(0, "paused")
+            parts.append((3, f"{name} {ms} ms/frame"))
+            parts.append((2, "face found" if obs is not None and obs.success else "no face"))
         self._show_figures(parts)
 
-    def _show_figures(self, parts: list[str]) -> None:
-        """The figures that fit the label, whole ones from the start (the least important are
-        last), instead of a right-aligned line whose start Qt clips; all of them in the tooltip."""
-        full = " · ".join(parts)
+    def _show_figures(self, parts: list[tuple[int, str]]) -> None:
+        """The figures that fit the label, dropping the least important first (the view's rate,
+        then the camera's) instead of letting Qt clip the line's start; all of them in the tooltip."""
+        full = " · ".join(text for _, text in parts)
         room = self.figures.width() - 4
         metrics = self.figures.fontMetrics()
-        while len(parts) > 1 and metrics.horizontalAdvance(" · ".join(parts)) > room:
-            parts = parts[:-1]
-        self.figures.setText(" · ".join(parts))
+        shown = list(parts)
+        while len(shown) > 1 and metrics.horizontalAdvance(" · ".join(t for _, t in shown)) > room:
+            shown.remove(max(shown, key=lambda pt: pt[0]))
+        self.figures.setText(" · ".join(t for _, t in shown))
         self.figures.setToolTip(full)
 
     def step(self, delta: int) -> None:
