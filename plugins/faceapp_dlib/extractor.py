@@ -21,7 +21,12 @@ Per frame:
      A face that leaves the picture is therefore dropped within a frame or two, and found again
      when it comes back.
 
-2. **Landmarks**: the shape predictor on the full-resolution grey image in that box.
+2. **Landmarks**: the shape predictor on the full-resolution grey image in that box.  The predictor
+   only reaches so far below the box it is given: when the chin it found lies more than
+   :data:`CHIN_REACH` box heights below the box top (a long lower face with the jaw wide open), it
+   predicts again in a box stretched down to put that chin at :data:`CHIN_REACH`, up to
+   :data:`CHIN_PASSES` times, and the jaw line and lower lip (:data:`LOWER_FACE`) are taken from the
+   last prediction; the rest of the face is kept from the first (issue 13).
 3. **Pose and 3D landmarks**: :mod:`faceapp_dlib.pose` (``cv2.solvePnP`` against
    :mod:`faceapp.features.facemodel`).  Intrinsics come from ``frame.meta['camera_matrix']`` or
    ``frame.meta['focal_px']`` when the camera knows them, else OpenFace's guess from the image
@@ -62,6 +67,27 @@ MIN_IMAGE_PX = 16
 CROP_FACE_PX = 90.0      # box width the crop is scaled to (dlib's HOG window is 80 px)
 CROP_MARGIN = 1.35       # crop side relative to the predicted box
 FULL_SCALE_MIN_FACE = 160  # full search tries half size first when a face this big would still show
+
+CHIN_REACH = 1.12
+"""Chin depth below the box top, in box heights, beyond which the box is stretched down (issue 13).
+
+dlib's cascade starts from its mean shape fitted to the box and moves each point a bounded amount,
+so a chin far below the box is stopped short, and goes back *up* as the jaw opens further: on a
+simulated face with a 1.12x longer lower face, chin-to-nose by jaw quintile was truth
+106/117/126/134/142 px, dlib 105/115/121/122/117.  The robot's own widest jaw reaches 1.22 and is
+followed, but the tracked box's height relative to the face jitters by up to about 15 % between
+detector checks (the robot's resting chin was seen at 1.02-1.16 box heights), so the threshold is
+set below 1.22.  Trigger and target are the same value, so the stretched box is a continuous function
+of the first chin (no jump in the features at the threshold).  1.12 was chosen on the mirror measures
+of issue 13 (1.10 and 1.14 each miss one of its goals narrowly).  Cost: on the robot's own face about
+0.7 extra predictions per frame, on that longer face about 1.5."""
+CHIN_PASSES = 3
+"""At most this many extra predictions per frame (each moves the chin further down, by less)."""
+LOWER_FACE = np.r_[1:16, 55:60, 65:68]
+"""Points taken from the stretched box: the jaw line below the temples and the lower lip.  The other
+points (brows, eyes, nose, mouth corners and upper lip) were not limited by the box, and the taller
+box's different starting shape only adds noise to them (replacing all 68 points: train RMSE 20.6
+and identity 1 mouth_corner_back 62, against 19.7 and 56 with these only)."""
 
 _models: dict[str, object] = {}
 _models_lock = threading.Lock()
@@ -252,6 +278,22 @@ class Dlib68Extractor(Extractor):
         return camera_matrix(w, h, meta.get("focal_px") or self.focal_px)
 
     def _predict(self, gray: np.ndarray, box: tuple[float, float, float, float]) -> np.ndarray:
+        """The 68 landmarks in ``box``; the lower face again in a taller box when the chin is beyond
+        :data:`CHIN_REACH` (see there why)."""
+        first = lm = self._predict_in(gray, box)
+        x0, y0, x1, y1 = box
+        for _ in range(CHIN_PASSES):
+            if lm[8, 1] - y0 <= CHIN_REACH * (y1 - y0):
+                break
+            y1 = y0 + (lm[8, 1] - y0) / CHIN_REACH
+            lm = self._predict_in(gray, (x0, y0, x1, y1))
+        if lm is first:
+            return first
+        out = first.copy()
+        out[LOWER_FACE] = lm[LOWER_FACE]
+        return out
+
+    def _predict_in(self, gray: np.ndarray, box: tuple[float, float, float, float]) -> np.ndarray:
         import dlib
 
         # Boxes here are half-open [x0, x1); dlib's right/bottom are inclusive.
