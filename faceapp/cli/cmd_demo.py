@@ -33,7 +33,7 @@ from faceapp.cli.common import load, print_json
 
 DEFAULT_OUT = "faceapp-demo"
 DEFAULT_RANDOM_FRAMES = 500
-"""Random poses of the demo recording, the paper's 500: 18,000 frames, about 390 MB in all with the
+"""Random poses of the demo recording, the paper's 500: 18,000 frames, about 350 MB in all with the
 default frame storage (docs/PERFORMANCE.md has the timings on the two-core machine)."""
 HEAD = "simulated"
 EXTRACTOR = "dlib68"
@@ -47,7 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "the paper's RMSE table beside ours.")
     p.add_argument("--out", metavar="DIR", default=DEFAULT_OUT, help=f"demo folder (default ./{DEFAULT_OUT})")
     p.add_argument("--random-frames", type=int, default=DEFAULT_RANDOM_FRAMES, metavar="N",
-                   help=f"random poses to record (default {DEFAULT_RANDOM_FRAMES}, as the paper; about 390 MB "
+                   help=f"random poses to record (default {DEFAULT_RANDOM_FRAMES}, as the paper; about 350 MB "
                         "in all; fewer is quicker)")
     p.add_argument("--seed", type=int, default=0, help="seed of the poses, the split and the models (0)")
     p.add_argument("--force", action="store_true",
