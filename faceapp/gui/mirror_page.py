@@ -320,6 +320,9 @@ class MirrorPage(QWidget):
         else:
             self.status.setText(summary_text(summary))
             self.message.emit("info", "mirror: " + summary_text(summary).replace("<br>", "; "))
+            if summary.get("eased_to_neutral") and self.bars.head is not None:
+                # the loop's last command was neutral: the bars say so, not the last mirrored frame
+                self.bars.show_command(np.asarray(self.bars.head.neutral, dtype=float))
         if self.robot is not None:   # show the head settling at neutral, then let the renderer go
             robot = self.robot
             QTimer.singleShot(600, self, lambda: self._release_robot(robot))
