@@ -99,13 +99,7 @@ class EmotionsPage(QWidget):
         hint.setStyleSheet("color: #57606a;")
         il.addWidget(hint)
 
-        left = QVBoxLayout()
-        left.setContentsMargins(0, 0, 0, 0)
-        left.addWidget(src)
-        left.addWidget(info, 1)
-        left_w = QWidget()
-        left_w.setLayout(left)
-        left_w.setFixedWidth(290)
+        left_w = _column((src, 0), (info, 1), width=290)
 
         # -- expressions ---------------------------------------------------------------------------
         expr = ExpressionBox(self.table)
@@ -124,13 +118,7 @@ class EmotionsPage(QWidget):
         vl.setContentsMargins(4, 4, 4, 4)
         vl.addWidget(self.values)
 
-        mid = QVBoxLayout()
-        mid.setContentsMargins(0, 0, 0, 0)
-        mid.addWidget(expr)
-        mid.addWidget(vals, 1)
-        mid_w = QWidget()
-        mid_w.setLayout(mid)
-        mid_w.setFixedWidth(360)
+        mid_w = _column((expr, 0), (vals, 1), width=360)
 
         self.robot = RobotView(window)
 
@@ -579,3 +567,15 @@ class EmotionsPage(QWidget):
 def make_page(window: Any) -> QWidget:
     """The page for :mod:`faceapp.gui.pages`."""
     return EmotionsPage(window)
+
+
+def _column(*widgets: tuple[QWidget, int], width: int) -> QWidget:
+    """A fixed-width column of ``(widget, stretch)`` pairs, top to bottom."""
+    lay = QVBoxLayout()
+    lay.setContentsMargins(0, 0, 0, 0)
+    for w, stretch in widgets:
+        lay.addWidget(w, stretch)
+    box = QWidget()
+    box.setLayout(lay)
+    box.setFixedWidth(width)
+    return box
