@@ -61,8 +61,9 @@ class PoseCamera(FrameSource):
             self.buffer.clear()
 
 
-def make_dataset(folder: Path, rows: int = 12) -> Path:
-    """A small dataset folder in the documented layout: sim frames at a few poses, two blank frames."""
+def make_dataset(folder: Path, rows: int = 12, blank: tuple[int, ...] = BLANK_ROWS, quality: int = 95) -> Path:
+    """A small dataset folder in the documented layout: sim frames in holds of three (neutral,
+    random, neutral, ...), one pose per hold; the ``blank`` rows show no face; JPEG ``quality``."""
     reg = registries()
     head = reg.heads.get("simulated")
     transport = reg.transports.get("sim").open(head)
@@ -81,10 +82,10 @@ def make_dataset(folder: Path, rows: int = 12) -> Path:
             transport.clock.sleep(head.settle)
             cam.flush()
         img = cam.read().image
-        if r in BLANK_ROWS:
+        if r in blank:
             img = np.full_like(img, 40)
         name = frame_name(r, "jpg")
-        cv2.imwrite(str(folder / FRAMES_DIR / name), img, [cv2.IMWRITE_JPEG_QUALITY, 95])
+        cv2.imwrite(str(folder / FRAMES_DIR / name), img, [cv2.IMWRITE_JPEG_QUALITY, quality])
         lines.append(format_sample_row(step, kind, r % 3, r / 30, values, name))
     (folder / SAMPLES_FILE).write_text("".join(lines))
     write_meta(folder, {"format": 1, "status": "complete", "head": head.to_dict(), "protocol": {}, "seed": 0})

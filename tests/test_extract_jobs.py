@@ -10,47 +10,15 @@ import pytest
 
 from faceapp.data.dataset import FEATURES_DIR
 from faceapp.features.extraction import extract_dataset, plan_chunks
+from helpers import make_dataset
+
 CHUNK = 6  # rows per chunk in these tests: the 24-row dataset makes 4 chunks of two 3-frame holds
-
-
-def make_dataset(folder, rows: int):
-    """Sim frames in holds of three (neutral, random, neutral, ...), one pose per hold."""
-    import cv2
-
-    from faceapp.data.dataset import FRAMES_DIR, SAMPLES_FILE, format_sample_row, frame_name, samples_header, write_meta
-    from faceapp.plugins import registries
-
-    reg = registries()
-    head = reg.heads.get("simulated")
-    transport = reg.transports.get("sim").open(head)
-    cam = reg.frame_sources.get("sim").open("sim", head=head, transport=transport)
-    (folder / FRAMES_DIR).mkdir(parents=True)
-    rng = np.random.default_rng(3)
-    lines = [",".join(samples_header(head.names)) + "\n"]
-    values = head.neutral.astype(float)
-    for r in range(rows):
-        step, kind = r // 3, ("neutral" if (r // 3) % 2 == 0 else "random")
-        if r % 3 == 0:
-            values = head.neutral.astype(float).copy()
-            if kind == "random":
-                for a in head.learned:
-                    values[head.index(a.name)] = float(rng.integers(0, 256))
-            transport.send_now(values)
-            transport.clock.sleep(head.settle)
-            cam.flush()
-        name = frame_name(r, "jpg")
-        cv2.imwrite(str(folder / FRAMES_DIR / name), cam.read().image, [cv2.IMWRITE_JPEG_QUALITY, 55])
-        lines.append(format_sample_row(step, kind, r % 3, r / 30, values, name))
-    (folder / SAMPLES_FILE).write_text("".join(lines))
-    write_meta(folder, {"format": 1, "status": "complete", "head": head.to_dict(), "protocol": {}, "seed": 0})
-    cam.close()
-    transport.close()
-    return folder
 
 
 @pytest.fixture(scope="module")
 def template(tmp_path_factory):
-    return make_dataset(tmp_path_factory.mktemp("jobs") / "d", rows=24)
+    # no blank frames, JPEG quality 55
+    return make_dataset(tmp_path_factory.mktemp("jobs") / "d", rows=24, blank=(), quality=55)
 
 
 @pytest.fixture

@@ -205,29 +205,27 @@ def test_window_has_the_page_and_esc_stops_it(qtbot, model_file):
     w.shutdown()
 
 
-def test_frame_tap_keeps_the_pictures_of_the_last_frames():
-    """The rows carry no picture; the tap on the source finds a row's frame by its index."""
-    from faceapp.gui.mirror_run import FrameTap, picture
-    from faceapp.hardware.camera import Frame
+def test_rows_carry_their_frames_picture(model_file):
+    """Each row the loop yields carries its own frame's picture (the page shows it beside the
+    robot); a blank too small to be a picture (sim-person:render=0) shows none."""
+    from faceapp.gui.mirror_run import picture
+    from faceapp.live.mirror_job import open_session, run_session
+    from faceapp.live.mirror_settings import MirrorSettings
 
-    class Source:
-        frame_count = None
+    session = open_session(model_file, "sim-person:identity=1,frames=4", MirrorSettings.from_values({}))
+    source, rows = session.loop.feed.source, []
+    read = source.read
+    frames = {}
 
-        def __init__(self):
-            self.i = 0
+    def remember():
+        frame = read()
+        if frame is not None:
+            frames[frame.index] = frame
+        return frame
 
-        def read(self):
-            self.i += 1
-            return Frame(image=np.full((48, 64, 3), self.i, np.uint8), t=self.i / 30, index=self.i)
-
-        def describe(self):
-            return "counting"
-
-    tap = FrameTap(Source(), keep=3)
-    for _ in range(5):
-        tap.read()
-    assert tap.take(2) is None and tap.take(5).index == 5 and tap.describe() == "counting"
-    assert tap.frame_count is None
-    rgb = picture(tap.take(4))
-    assert rgb.shape == (48, 64, 3) and int(rgb[0, 0, 0]) == 4
-    assert picture(Frame(image=np.zeros((8, 8, 3), np.uint8))) is None     # sim-person:render=0's blank
+    source.read = remember
+    run_session(session, rows.append)
+    assert rows and all(r.image is frames[r.frame].image for r in rows)
+    rgb = picture(rows[-1].image)
+    assert rgb.shape == rows[-1].image.shape and np.array_equal(rgb[..., 0], rows[-1].image[..., 2])
+    assert picture(np.zeros((8, 8, 3), np.uint8)) is None     # sim-person:render=0's blank

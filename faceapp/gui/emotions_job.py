@@ -3,9 +3,8 @@
 :func:`prepare` does what :func:`faceapp.live.emotions.compute_expressions` does (read the dataset's
 AUs, build the ``paper`` or ``solve`` method, solve every entry of the FACS table at full intensity)
 but keeps the method, so a blend of two expressions is solved later without training again (about a
-second), and the intensity is applied by :func:`values_at` (the same
-:func:`~faceapp.live.expressions.at_intensity` and :func:`~faceapp.live.emotions.carry_over` as the
-command line): moving the intensity slider costs nothing.
+second), and the intensity is applied by :func:`values_at` (the command line's
+:func:`faceapp.live.emotions.values_at`): moving the intensity slider costs nothing.
 
 Preparing trains a model (the paper's AUs+MLP grid search takes a minute on a 200-pose dataset), so
 it runs in a spawned child process (:class:`SolverProcess`), like the Train page's jobs
@@ -26,8 +25,8 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from faceapp.hardware.head import Head
-from faceapp.live.emotions import carry_over
-from faceapp.live.expressions import at_intensity
+from faceapp.live.emotions import learned_neutral
+from faceapp.live.emotions import values_at as expression_values
 
 POLL_S = 0.05
 NICE = 10
@@ -81,7 +80,7 @@ def prepare(dataset: str, method: str, model: str | None = None, extractor: str 
     on_progress(1, total, "training the AUs+MLP model (the paper's grid search)" if method == "paper"
                 else "fitting the actuators -> AUs map")
     solver = make_method(method, data, model=model)
-    neutral = {a: data.head.actuator(a).neutral for a in data.actuators}
+    neutral = learned_neutral(data)
     prep = Prepared(method, str(dataset), data.head, neutral, describe=_plain(dict(solver.describe)))
     for i, b in enumerate(blends):
         if stop.is_set():
@@ -127,11 +126,9 @@ def blend_spec(first: str, second: str | None, weight: float) -> str:
 
 
 def values_at(prep: Prepared, entry: Entry, head: Head, intensity: float) -> dict[str, float]:
-    """Every actuator of ``head`` for ``entry`` at ``intensity`` (0 = neutral, 1 = full): the same
-    arithmetic as :func:`faceapp.live.emotions.compute_expressions`."""
-    acts = [a for a in entry.full if a in prep.neutral]
-    vals = at_intensity([prep.neutral[a] for a in acts], [entry.full[a] for a in acts], intensity)
-    return carry_over(head, dict(zip(acts, (float(v) for v in vals))))
+    """Every actuator of ``head`` for ``entry`` at ``intensity`` (0 = neutral, 1 = full), as the
+    command line computes it (:func:`faceapp.live.emotions.values_at`)."""
+    return expression_values(prep.neutral, entry.full, head, intensity)
 
 
 def shared_actuators(prep: Prepared, head: Head) -> list[str]:

@@ -8,8 +8,7 @@ watches it live; the command line's virtual clock is for measuring) and runs it 
 into a :class:`LiveState` that the next row overwrites; the page's display timer takes the newest,
 so a slow display never holds the loop back and nothing queues on the event loop.
 
-The rows carry the human's features but not the picture, so the session's frame source is wrapped
-by a :class:`FrameTap` that keeps the last few frames read; the row's frame index picks its picture.
+Each row carries its frame's picture (``MirrorRow.image``), which the display shows beside the robot.
 
 Thread-safe by a lock; nothing here imports Qt.
 """
@@ -17,7 +16,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import OrderedDict, deque
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -25,7 +24,6 @@ from typing import Any, Callable
 import cv2
 import numpy as np
 
-from faceapp.hardware.camera import Frame
 from faceapp.hardware.head import Head, head_from_dict
 from faceapp.learn.modelfile import read_manifest
 from faceapp.live.mirror import MirrorRow
@@ -53,32 +51,6 @@ class MirrorRequest:
     head: str | None = None        # None: the head the model was trained for
     port: str | None = None
     out: str | None = None         # None: no recording
-
-
-class FrameTap:
-    """A frame source that remembers its last ``keep`` frames by index (the rest is the source's)."""
-
-    def __init__(self, inner: Any, keep: int = 8):
-        self._inner = inner
-        self._keep = keep
-        self._recent: OrderedDict[int, Frame] = OrderedDict()
-        self._lock = threading.Lock()
-
-    def read(self) -> Frame | None:
-        frame = self._inner.read()
-        if frame is not None:
-            with self._lock:
-                self._recent[int(frame.index)] = frame
-                while len(self._recent) > self._keep:
-                    self._recent.popitem(last=False)
-        return frame
-
-    def take(self, index: int) -> Frame | None:
-        with self._lock:
-            return self._recent.get(int(index))
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._inner, name)
 
 
 @dataclass
@@ -144,11 +116,11 @@ class LiveState:
                             None if s.describe is None else dict(s.describe))
 
 
-def picture(frame: Frame | None) -> np.ndarray | None:
-    """The frame as RGB for display, or None when it holds no real picture."""
-    if frame is None or frame.image is None:
+def picture(image: np.ndarray | None) -> np.ndarray | None:
+    """A frame's picture (BGR or grey) as RGB for display, or None when it is no real picture."""
+    if image is None:
         return None
-    img = np.asarray(frame.image)
+    img = np.asarray(image)
     if img.ndim < 2 or min(img.shape[:2]) < MIN_PICTURE:
         return None
     if img.ndim == 2:
@@ -186,8 +158,6 @@ def mirror_job(request: MirrorRequest, live: LiveState, reg: Registries,
                            port=request.port, out=request.out, stop=stop, reg=reg, clock=RealClock())
     loop = session.loop
     try:
-        tap = FrameTap(loop.feed.source)
-        loop.feed.source = tap
         live.opened(session)
         on_progress("opened", session.describe)
     except BaseException:
@@ -198,8 +168,8 @@ def mirror_job(request: MirrorRequest, live: LiveState, reg: Registries,
         # runs on this thread between two frames of the loop, so changing the loop here is safe
         if live.recalibrate.is_set():
             live.recalibrate.clear()
-            loop.needs_calibration = True
-        live.put(row, picture(tap.take(row.frame)))
+            loop.recalibrate()
+        live.put(row, picture(row.image))
 
     return run_session(session, on_row)
 

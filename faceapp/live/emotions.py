@@ -17,7 +17,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -100,6 +100,21 @@ def carry_over(head: Head, values: dict[str, float]) -> dict[str, float]:
     return {a.name: float(v) for a, v in zip(head.actuators, full)}
 
 
+def learned_neutral(data: AuData) -> dict[str, float]:
+    """The dataset head's neutral value of each learned actuator (an expression at intensity 0)."""
+    return {a: data.head.actuator(a).neutral for a in data.actuators}
+
+
+def values_at(neutral: Mapping[str, float], full: Mapping[str, float], head: Head,
+              intensity: float) -> dict[str, float]:
+    """Every actuator of ``head`` for an expression whose full-intensity values are ``full``, at
+    ``intensity`` between ``neutral`` (0) and ``full`` (1); actuators the dataset did not learn
+    stay at ``head``'s neutral."""
+    acts = [a for a in full if a in neutral]
+    vals = at_intensity([neutral[a] for a in acts], [full[a] for a in acts], intensity)
+    return carry_over(head, dict(zip(acts, (float(v) for v in vals))))
+
+
 def compute_expressions(dataset: str | Path, names: Sequence[str] | None = None, method: str = "solve",
                         head: Head | None = None, intensity: float = 1.0, model: str | Path | None = None,
                         extractor: str | None = None, table: ExpressionTable | None = None,
@@ -115,15 +130,13 @@ def compute_expressions(dataset: str | Path, names: Sequence[str] | None = None,
         raise UserError(f"head {head.name!r} has none of the actuators learned in {dataset} "
                         f"({', '.join(data.actuators)})")
     solver = make_method(method, data, model=model, regressor=regressor, seed=seed, reg=reg)
-    neutral = {a: data.head.actuator(a).neutral for a in data.actuators}
+    neutral = learned_neutral(data)
     results = []
     for b in blends:
-        full = solver.full_values(b)
-        acts = list(full)
-        vals = at_intensity([neutral[a] for a in acts], [full[a] for a in acts], intensity)
-        results.append(ExpressionResult(b.name, b.label, intensity, carry_over(head, dict(zip(acts, vals))),
-                                        b.target_aus, reachable(b, data),
-                                        best_hold=best_hold_fraction(reachable(b, data), data)))
+        can = reachable(b, data)
+        results.append(ExpressionResult(b.name, b.label, intensity,
+                                        values_at(neutral, solver.full_values(b), head, intensity),
+                                        b.target_aus, can, best_hold=best_hold_fraction(can, data)))
     return ExpressionRun(method, head, results, data, dict(solver.describe))
 
 

@@ -60,6 +60,7 @@ class MirrorRow:
     truth: dict[str, float] | None
     human: Observation
     robot: Observation | None = None
+    image: np.ndarray | None = None    # the human frame's picture (not copied), for a live view
 
 
 @dataclass
@@ -160,6 +161,12 @@ class MirrorLoop:
         self.eased_at_end = False
         if not self.needs_calibration:
             self._start_alignment()
+
+    def recalibrate(self) -> None:
+        """Take the human's neutral face again from the next frames (call it between two frames,
+        e.g. from ``on_row``): the head holds neutral meanwhile, as at the start."""
+        self._calib = []
+        self.needs_calibration = True
 
     # -- stages -----------------------------------------------------------------------------------
     def _start_alignment(self) -> None:
@@ -292,7 +299,7 @@ class MirrorLoop:
         times["total"] = sum(done) if done else (time.perf_counter() - t_all) * 1000.0
         robot = self.robot_view() if self.robot_view is not None else None
         return MirrorRow(int(getattr(frame, "index", 0)), now, face, state, times, np.asarray(cmd, dtype=float),
-                         dict(truth) if truth else None, obs, robot)
+                         dict(truth) if truth else None, obs, robot, getattr(frame, "image", None))
 
     def _record(self, row: MirrorRow) -> None:
         acc = self._acc
