@@ -9,7 +9,8 @@ model is the ``mirror`` stage's (ridge on the distances of 100 settled poses; dl
 
 Per run: the frames the human view drew per second (from the view's own log, over the mirroring
 part), the robot view's, the loop's rows per second, frames dropped/skipped (the feed's counters) as
-a share of the frames the source offered, and the median of each stage; last, the GUI thread's
+a share of the frames the source offered, the CPU of this process and of the extractor's and
+camera's processes, and the median of each stage; last, the GUI thread's
 CPU time to draw one row (fed by hand, so it does not depend on the other threads).  Medians over
 ``--repeat`` runs are printed last.  Figures are printed, never asserted.
 
@@ -105,6 +106,13 @@ def extractor_pid(page: Any) -> int | None:
     return getattr(proc, "pid", None)
 
 
+def camera_pid(page: Any) -> int | None:
+    """The pid of the session's camera process (the simulated person in its own process), else None."""
+    session = page.live.session if page.live is not None else None
+    source = getattr(getattr(getattr(session, "loop", None), "feed", None), "source", None)
+    return getattr(source, "pid", None)
+
+
 def warm_up(model: Path, in_process: bool) -> None:
     """What every process pays once before its first session (importing skops and scikit-learn,
     loading dlib's 100 MB predictor when dlib runs here): not part of the page's frame rate."""
@@ -167,6 +175,8 @@ def run_page(model: Path, source: str, seconds: float, calibrate: int = 30) -> d
             started["process"] = time.process_time()
             started["pid"] = extractor_pid(page)
             started["extract_cpu"] = process_cpu(started["pid"])
+            started["camera_pid"] = camera_pid(page)
+            started["camera_cpu"] = process_cpu(started["camera_pid"])
         if not page.running or ("t" in started and time.monotonic() - started["t"] >= seconds) \
                 or time.monotonic() - t0 > seconds + 120:
             ev.quit()
@@ -180,6 +190,7 @@ def run_page(model: Path, source: str, seconds: float, calibrate: int = 30) -> d
     t_end = time.monotonic()
     cpu_end, process_end = thread_cpu(), time.process_time()
     extract_cpu = process_cpu(started.get("pid")) - started.get("extract_cpu", 0.0)
+    camera_cpu = process_cpu(started.get("camera_pid")) - started.get("camera_cpu", 0.0)
     snap = page.live.snapshot() if page.live is not None else None
     page.stop()
     while page.running:
@@ -212,8 +223,10 @@ def run_page(model: Path, source: str, seconds: float, calibrate: int = 30) -> d
                       if len(loop_rows) > 1 and loop_rows[-1][0] > loop_rows[0][0] else float("nan")),
             "process_cpu_share": (process_end - started.get("process", process_end)) / span,
             "extract_process_cpu_share": extract_cpu / span,
-            # CPU per row (this process + the extractor's): what a quiet machine must give a frame
-            "cpu_ms_per_row": 1000 * ((process_end - started.get("process", process_end)) + extract_cpu)
+            "camera_process_cpu_share": camera_cpu / span,
+            # CPU per row (this process + the extractor's + the camera's): what a quiet machine must
+            # give a frame
+            "cpu_ms_per_row": 1000 * ((process_end - started.get("process", process_end)) + extract_cpu + camera_cpu)
             / max(len(loop_rows), 1),
             "thread_cpu_share": {k: round((v - started.get("cpu", {}).get(k, 0.0)) / span, 3)
                                  for k, v in sorted(cpu_end.items(), key=lambda kv: -kv[1])
@@ -327,6 +340,7 @@ def main() -> None:
                       f"({100 * f['dropped_share']:.1f} %), speed {f['speed']:.2f}x, behind up to {f['behind_max_s']} s; stage ms "
                       + ", ".join(f"{s} {v:.2f}" for s, v in f["stage_ms"].items()), flush=True)
                 print(f"      CPU (cores busy) extractor process {f['extract_process_cpu_share']:.2f}, "
+                      f"camera process {f['camera_process_cpu_share']:.2f}, "
                       f"{f['cpu_ms_per_row']:.0f} ms CPU a row in all; this process {f['process_cpu_share']:.2f}: "
                       + ", ".join(f"{k} {v:.2f}" for k, v in f["thread_cpu_share"].items()), flush=True)
             if not args.no_stage:

@@ -46,6 +46,18 @@ def _isolated_user_dirs(tmp_path_factory):
         yield
 
 
+@pytest.fixture(autouse=True)
+def _shut_mirror_pages():
+    """Mirror pages a test opened with ``mirror_pages.open_page`` are shut down after it (their
+    sessions' processes and threads end with them); nothing is imported unless a test used it."""
+    yield
+    import sys
+
+    pages = getattr(sys.modules.get("mirror_pages"), "PAGES", None)
+    while pages:
+        pages.pop().shutdown()
+
+
 # -- one test per registered plugin -----------------------------------------------------------------
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "each_plugin(kind): run the test once per registered plugin of "

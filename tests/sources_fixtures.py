@@ -8,6 +8,15 @@ from typing import Any
 from faceapp_cameras.netsource import wait_for
 
 
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A loopback port nobody listens on now (UDP by default, ``socket.SOCK_STREAM`` for TCP)."""
+    s = socket.socket(socket.AF_INET, kind)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
 class Sender:
     """A UDP socket on loopback that sends datagrams to one address (a phone, a tracker)."""
 

@@ -17,12 +17,14 @@ pytest.importorskip("PySide6")   # the GUI tests skip where Qt (or pytest-qt) is
 pytest.importorskip("pytestqt")
 
 from PySide6.QtCore import QTimer  # noqa: E402
+from PySide6.QtGui import QImage  # noqa: E402
 
 from faceapp.hardware.camera import Frame, FrameSource, FrameSourceKind  # noqa: E402
 from faceapp.features.extractor import Extractor, ExtractorKind  # noqa: E402
 from faceapp.gui.camera_panel import CameraChoice  # noqa: E402
 from faceapp.gui.main_window import MainWindow  # noqa: E402
 from faceapp.gui.overlay_geometry import CONTOURS, contour_polyline, pose_axes  # noqa: E402
+from faceapp.gui.overlay_item import BOX_COLOR, DOT_COLOR  # noqa: E402
 from faceapp.data.observation import Observation  # noqa: E402
 from faceapp.plugins import registries  # noqa: E402
 
@@ -106,8 +108,8 @@ def test_camera_view_shows_the_simulated_camera_with_68_landmarks(qtbot):
     assert view.image.image.shape == (480, 640, 3)
     obs = view.last_observation
     assert obs.success and obs.landmarks_2d.shape == (68, 2)
-    np.testing.assert_allclose(np.c_[view.scatter.data["x"], view.scatter.data["y"]], obs.landmarks_2d)
-    assert view.scatter.isVisible() and view.contours.isVisible() and view.box.isVisible()
+    np.testing.assert_allclose(view.overlay.landmarks, obs.landmarks_2d)
+    assert all(view.overlay.shows(k) for k in ("landmarks", "contours", "box"))
     shown = view.frames_shown
     qtbot.waitUntil(lambda: view.frames_shown >= shown + 10, timeout=5000)     # it is live
 
@@ -140,7 +142,7 @@ def test_slow_extractor_never_holds_up_the_picture_or_the_window(qtbot):
     # (a picture waiting for the features would show one frame per extraction; the camera gives
     # about six per 200 ms extraction, fewer on a loaded machine)
     assert frames > 2 * extractions                  # the picture ran ahead of the features
-    assert len(view.scatter.data) == 68              # and the features still arrived
+    assert view.overlay.landmarks.shape == (68, 2)   # and the features still arrived
     assert len(ticks) > 3 * extractions              # the event loop kept running meanwhile
     assert Truth.threads and threading.main_thread().name not in Truth.threads  # never on the GUI thread
     assert worker.stats().extractor_ms > 200
@@ -151,11 +153,19 @@ def test_broken_and_missing_extractors_are_reported_and_the_picture_goes_on(qtbo
     qtbot.waitUntil(lambda: any("model file is corrupt" in m for m in w.messages.texts("error")), timeout=5000)
     shown = w.camera.view.frames_shown
     qtbot.waitUntil(lambda: w.camera.view.frames_shown > shown + 5, timeout=5000)
-    assert not w.camera.view.scatter.isVisible()
+    assert not w.camera.view.overlay.shows("landmarks")
     assert not w.camera.extractor.model().item(w.camera.extractor.findText("absent")).isEnabled()
     w.camera.worker.set_extractor("absent")
     qtbot.waitUntil(lambda: any("install the absent package" in m for m in w.messages.texts("error")),
                     timeout=5000)
+
+
+def overlay_pixels(view, color) -> int:
+    """Pixels of the view on the screen within a few levels of ``color``."""
+    img = view.grab().toImage().convertToFormat(QImage.Format.Format_RGB888)
+    arr = np.frombuffer(img.constBits(), np.uint8).reshape(img.height(), img.bytesPerLine())
+    rgb = arr[:, :img.width() * 3].reshape(img.height(), img.width(), 3).astype(int)
+    return int((np.abs(rgb - np.array(color[:3])).max(axis=2) <= 12).sum())
 
 
 def test_overlays_are_drawn_and_can_be_toggled(qtbot):
@@ -163,16 +173,20 @@ def test_overlays_are_drawn_and_can_be_toggled(qtbot):
     view = w.camera.view
     qtbot.waitUntil(lambda: view.landmark_frames_shown > 0, timeout=5000)
     obs = view.last_observation
-    np.testing.assert_allclose(np.c_[view.scatter.data["x"], view.scatter.data["y"]], obs.landmarks_2d)
-    x, _ = view.contours.getData()
-    assert len(x) == sum(len(i) + c for _, i, c in CONTOURS) + len(CONTOURS) - 1
-    assert view.box.isVisible() and all(a.isVisible() for a in view.axes)
+    np.testing.assert_allclose(view.overlay.landmarks, obs.landmarks_2d)
+    lines = view.overlay.contour_lines()
+    assert sum(len(line) for line in lines) == sum(len(i) + c for _, i, c in CONTOURS)
+    assert view.overlay.shows("box") and view.overlay.shows("pose")
+    assert overlay_pixels(view, DOT_COLOR) > 68 * 4          # the dots are on the screen, ...
+    assert overlay_pixels(view, BOX_COLOR) > 200             # ... and the box
     for name in ("landmarks", "contours", "box", "pose"):
         w.camera.toggles[name].setChecked(False)
-    assert not (view.scatter.isVisible() or view.contours.isVisible() or view.box.isVisible()
-                or any(a.isVisible() for a in view.axes))
+    assert not any(view.overlay.shows(k) for k in ("landmarks", "contours", "box", "pose"))
+    qtbot.wait(50)
+    assert overlay_pixels(view, DOT_COLOR) < 10 and overlay_pixels(view, BOX_COLOR) < 10
     w.camera.toggles["landmarks"].setChecked(True)
-    qtbot.waitUntil(lambda: view.scatter.isVisible() and len(view.scatter.data) == 68, timeout=3000)
+    qtbot.waitUntil(lambda: view.overlay.shows("landmarks") and overlay_pixels(view, DOT_COLOR) > 68 * 4,
+                    timeout=3000)
     qtbot.waitUntil(lambda: "ms/frame · face found" in w.camera.figures.text(), timeout=3000)
 
 

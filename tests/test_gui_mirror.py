@@ -8,6 +8,7 @@ neutral phase and a 10-frame calibration keep each session to a second or two.
 """
 from __future__ import annotations
 
+import threading
 
 import numpy as np
 import pytest
@@ -24,6 +25,7 @@ from faceapp.live.mirror_settings import MIRROR_PARAMS  # noqa: E402
 from faceapp.live.playback import read_pose_stream  # noqa: E402
 from faceapp.plugins import registries  # noqa: E402
 from helpers import gaps_while, tiny_mirror_model  # noqa: E402
+from mirror_pages import PAGES, open_page  # noqa: E402
 
 PERSON = "sim-person:identity=1,render=0,neutral=0.4,hold=0.3,neck=0"
 
@@ -34,27 +36,8 @@ def model_file(tmp_path_factory):
     return save_model(tmp_path_factory.mktemp("gui_mirror") / "tiny.faceapp", est, meta)
 
 
-_PAGES: list[MirrorPage] = []
-
-
-@pytest.fixture(autouse=True)
-def _shut_pages():
-    yield
-    while _PAGES:
-        _PAGES.pop().shutdown()
-
-
 def make_page(qtbot, model_file=None, source: str = PERSON, **values) -> MirrorPage:
-    page = MirrorPage(registries())
-    qtbot.addWidget(page)
-    _PAGES.append(page)
-    page.resize(1200, 700)
-    page.show()
-    if model_file is not None:
-        page.form.set_model(str(model_file))
-    page.form.set_source(source)
-    page.form.set_values({"calibrate_frames": 10, **values})
-    return page
+    return open_page(qtbot, model_file, source, (1200, 700), calibrate_frames=10, **values)
 
 
 def test_form_comes_from_the_declarations(qtbot):
@@ -68,7 +51,45 @@ def test_form_comes_from_the_declarations(qtbot):
     assert page.form.values()["smoothing"] == "ema" and page.form.values()["calibrate_frames"] == 10
 
 
-def test_page_mirrors_the_person_and_stops_at_neutral(qtbot, model_file):
+def record_threads(monkeypatch) -> dict[str, set[threading.Thread]]:
+    """The threads that open the session and do each frame's work (read the frame, extract the face,
+    predict, send to the head) and that open and read the robot's renderer, by stage: the page keeps
+    up with the camera only if none of it runs on the GUI thread, whose handlers only show."""
+    import faceapp.gui.mirror_page as mirror_page
+    import faceapp.gui.mirror_run as mirror_run
+
+    threads: dict[str, set[threading.Thread]] = {}
+
+    def traced(stage: str, fn):
+        def call(*args, **kwargs):
+            threads.setdefault(stage, set()).add(threading.current_thread())
+            return fn(*args, **kwargs)
+        return call
+
+    def open_session(*args, **kwargs):
+        threads.setdefault("open", set()).add(threading.current_thread())
+        session = real_open_session(*args, **kwargs)
+        loop = session.loop
+        loop.feed.source.read = traced("read", loop.feed.source.read)
+        loop.extractor.extract = traced("extract", loop.extractor.extract)
+        loop.model.predict = traced("predict", loop.model.predict)
+        loop.transport.send = traced("send", loop.transport.send)
+        return session
+
+    def open_camera(*args, **kwargs):
+        threads.setdefault("robot open", set()).add(threading.current_thread())
+        camera = real_open_camera(*args, **kwargs)
+        camera.read = traced("robot render", camera.read)
+        return camera
+
+    real_open_session, real_open_camera = mirror_run.open_session, mirror_page.open_camera
+    monkeypatch.setattr(mirror_run, "open_session", open_session)
+    monkeypatch.setattr(mirror_page, "open_camera", open_camera)
+    return threads
+
+
+def test_page_mirrors_the_person_and_stops_at_neutral(qtbot, model_file, monkeypatch):
+    threads = record_threads(monkeypatch)
     page = make_page(qtbot, model_file)
     assert "simulated" in page.form.model_info.text()          # the model's head, read from the manifest
     assert page.start() is not None
@@ -79,18 +100,21 @@ def test_page_mirrors_the_person_and_stops_at_neutral(qtbot, model_file):
             seen.append(page.bars.values.copy())
         return page._mirrored >= 25 and page.robot_view.frames_shown > 0
 
-    # Opening imports the learning stack and builds the simulator's face model on the worker (and
-    # then opens the robot view's camera): the first time in a process that holds the GIL for a
-    # moment (about 0.15 s on an idle machine).
+    # Opening imports the learning stack and builds the simulator's face model (then the robot view's
+    # camera opens); mirroring reads, extracts, predicts and sends every frame.  All of it runs off
+    # the GUI thread, whose handlers only show the newest row: checked by the threads each stage ran
+    # on, not by timing the event loop (the gaps are printed only: they depend on the machine's load).
     opening = gaps_while(qtbot, lambda: page.live.snapshot().rows > 0 and page.robot_view.frames_shown > 0, 20000)
     gaps = gaps_while(qtbot, mirrored_a_while, 20000)
     print(f"mirror: opening {len(opening)} gaps, max {max(opening, default=0) * 1000:.0f} ms; "
-          f"running {len(gaps)} gaps, max {max(gaps) * 1000:.0f} ms")
-    assert max(opening, default=0) < 1.0, f"event loop blocked for {max(opening) * 1000:.0f} ms while opening"
-    # One scheduler hiccup is tolerated (the test machine may be busy with other work); a loop run on
-    # the GUI thread would stop the timer for the whole session.
-    worst, second = sorted(gaps)[-1], sorted(gaps)[-2]
-    assert second < 0.25 and worst < 0.5, f"event loop blocked for {worst * 1000:.0f} ms while mirroring"
+          f"running {len(gaps)} gaps, max {max(gaps) * 1000:.0f} ms (not asserted)")
+    gui = threading.main_thread()
+    assert threading.current_thread() is gui                   # the test (and the page) run on the GUI thread
+    stages = ("open", "read", "extract", "predict", "send", "robot open", "robot render")
+    assert set(threads) == set(stages), threads                # each stage ran (and was seen)
+    on_gui = [stage for stage in stages if gui in threads[stage]]
+    assert not on_gui, f"on the GUI thread: {on_gui}"
+    assert threads["open"] == {page.worker._thread}            # the session's own worker opened it
     session = page.live.session
     head = session.loop.head
     learned = [head.index(a) for a in session.loop.model.actuators]
@@ -189,7 +213,7 @@ def test_window_has_the_page_and_esc_stops_it(qtbot, model_file):
     qtbot.addWidget(w)
     page = w.pages.show("mirror")
     assert isinstance(page, MirrorPage)
-    _PAGES.append(page)
+    PAGES.append(page)
     from faceapp.gui.screenshots import open_page
 
     open_page(w, "mirror", model=str(model_file))          # what `faceapp gui --page mirror --model` does

@@ -18,7 +18,7 @@ import pytest
 pytest.importorskip("PySide6")
 pytest.importorskip("pytestqt")
 
-from PySide6.QtCore import Qt  # noqa: E402
+from PySide6.QtCore import QCoreApplication, QEvent, QObject, Qt  # noqa: E402
 from PySide6.QtGui import QFont, QFontMetrics  # noqa: E402
 from PySide6.QtWidgets import QAbstractButton, QLabel, QLineEdit, QWidget  # noqa: E402
 
@@ -30,7 +30,7 @@ from synthetic_dataset import write_synthetic_dataset  # noqa: E402
 
 COMPUTE_TIMEOUT_MS = 300_000
 """Generous: Compute and Train take seconds on a quiet machine, minutes on a loaded one."""
-FLAG = re.compile(r"--[a-z]|`faceapp |see faceapp\.")
+FLAG = re.compile(r"--[a-z]|`faceapp |see faceapp\.|faceapp\.[a-z]+\.")
 
 
 @pytest.fixture(scope="module")
@@ -182,8 +182,11 @@ def test_train_page_defaults_to_the_readme_model(qtbot):
     w.shutdown()
 
 
-def test_help_texts_speak_to_the_operator(qtbot):
+def test_help_texts_speak_to_the_operator(qtbot, tmp_path):
+    import json
+
     from faceapp.gui.record_page import param_widget          # the Mirror page's form fields too
+    from faceapp.learn.modelfile import FORMAT, MANIFEST
     from faceapp.live.mirror_settings import MIN_CUTOFF, MIRROR_PARAMS
 
     for p in MIRROR_PARAMS:
@@ -191,7 +194,19 @@ def test_help_texts_speak_to_the_operator(qtbot):
         assert not FLAG.search(tip), (p.name, tip)
     assert param_widget(MIN_CUTOFF, MIN_CUTOFF.default).toolTip() == "cutoff of a still face (smoothing “one-euro”)"
     w = window(qtbot)
-    for name in ("record", "train", "emotions"):
+    form = w.pages.widgets["mirror"].form                      # the Mirror form's labels say the same
+    labels = {form.settings_form.labelForField(field).toolTip(): name for name, field in form.fields.items()}
+    assert "cutoff of a still face (smoothing “one-euro”)" in labels
+    assert "Record to" in form.record.text() and "mirror.csv" in form.record.toolTip()
+    model = tmp_path / "m.faceapp"                             # a model's test RMSE: one decimal
+    head = registries().heads.get("simulated")
+    meta = {"head": head.to_dict(), "feature_kind": "distances", "model": "ridge", "extractor": "sim",
+            "actuators": list(head.learned_names), "test_mean_rmse": 15.5427}
+    with zipfile.ZipFile(model, "w") as zf:
+        zf.writestr(MANIFEST, json.dumps({"format": FORMAT, "format_version": 1, "meta": meta}))
+    form.set_model(str(model))
+    assert "test RMSE 15.5" in form.model_info.text() and "15.54" not in form.model_info.text(), form.model_info.text()
+    for name in ("record", "train", "mirror", "emotions"):
         page = w.pages.widgets[name]
         texts = []
         for widget in page.findChildren(QWidget):
@@ -308,3 +323,137 @@ def test_rmse_table_cells_are_whole(qtbot):
         item = table.item(0, c)
         assert metrics.horizontalAdvance(item.text()) + 4 <= table.columnWidth(c), (item.text(), table.columnWidth(c))
 
+
+
+
+# -- 1: typed values kept in the Record wizard ----------------------------------------------------------------
+class _Hides(QObject):
+    """Counts the hide events a widget gets: QWizard hides its page area around every button update
+    (each ``completeChanged``), and a spin box hidden while it is typed in rewrites its text from its
+    value ("0.1" became "0.100 s", so the "5" of "0.15" landed after the unit and was refused)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.count = 0
+
+    def eventFilter(self, obj, event) -> bool:  # noqa: N802 - Qt's name
+        if event.type() == QEvent.Type.Hide:
+            self.count += 1
+        return False
+
+
+def type_into(qtbot, window, field, typed: str, target=None) -> None:
+    target = target or field
+    field.setFocus()
+    if hasattr(field, "lineEdit"):
+        field.lineEdit().selectAll()
+    else:
+        field.selectAll()
+    qtbot.waitUntil(window.isActiveWindow, timeout=5000)
+    assert field.hasFocus()
+    for ch in typed:
+        qtbot.keyClick(target, ch)
+        qtbot.wait(20)
+
+
+def test_typing_a_decimal_in_the_record_protocol_keeps_it(qtbot, tmp_path):
+    from faceapp.gui.record_page import PAGE_CAMERA, PAGE_OUTPUT, PAGE_PROTOCOL
+
+    QCoreApplication.sendPostedEvents(None, QEvent.Type.DeferredDelete)
+    w = window(qtbot, head="simulated")
+    qtbot.waitUntil(w.isActiveWindow, timeout=5000)
+    wizard = w.pages.show("record")
+    wizard.head_page.skip.setChecked(True)
+    wizard.next()
+    assert wizard.currentId() == PAGE_CAMERA
+    camera = wizard.camera_page
+    qtbot.waitUntil(lambda: camera.result is not None and not wizard.busy(), timeout=30000)   # it checks itself
+    wizard.next()
+    assert wizard.currentId() == PAGE_PROTOCOL
+    page = wizard.protocol_page
+    for name, typed, value in (("settle", "0.3", 0.3), ("neutral_ratio", "0.5", 0.5), ("settle", "0.15", 0.15),
+                               ("random_frames", "200", 200), ("hold_frames", "12", 12), ("seed", "345", 345)):
+        field = page.fields[name]
+        hides = _Hides()
+        field.installEventFilter(hides)
+        type_into(qtbot, w, field, typed, field.lineEdit())
+        field.removeEventFilter(hides)
+        assert field.value() == pytest.approx(value), (name, field.lineEdit().text())
+        assert field.hasFocus(), name
+        assert hides.count == 0, name                 # the page area was not hidden under the typing
+    values = page.values()
+    assert (values["settle"], values["neutral_ratio"], values["random_frames"], values["hold_frames"],
+            values["seed"]) == (pytest.approx(0.15), pytest.approx(0.5), 200, 12, 345)
+    assert "frames" in page.estimate_label.text() and page.isComplete()
+
+    # a camera check that ends while the operator types on (with the checks skipped, Next does not
+    # wait for the one the camera page starts): its result reaches the estimate, not the field
+    field = page.fields["settle"]
+    type_into(qtbot, w, field, "0.1", field.lineEdit())
+    camera.result = None
+    camera.run_check()
+    qtbot.waitUntil(lambda: camera.result is not None and not wizard.busy(), timeout=30000)
+    assert field.lineEdit().text() == "0.1 s" and field.hasFocus()
+    qtbot.keyClick(field.lineEdit(), "5")
+    assert field.value() == pytest.approx(0.15), field.lineEdit().text()
+    assert wizard.currentId() == PAGE_PROTOCOL and page.isComplete()
+
+    wizard.next()                                     # the output folder, typed (each key re-checks it)
+    assert wizard.currentId() == PAGE_OUTPUT
+    out = tmp_path / "typed ds"
+    path = wizard.output_page.path
+    path.clear()
+    type_into(qtbot, w, path, str(out))
+    assert path.text() == str(out) and path.hasFocus()
+    assert wizard.output_page.isComplete(), wizard.output_page.status.text()
+    assert wizard.output_page.request().params["settle"] == pytest.approx(0.15)
+
+    # found in the walk of 2026-12-25: Back and Next again put the head's settle time (0.25 s) back
+    wizard.back()
+    wizard.back()
+    assert wizard.currentId() == PAGE_CAMERA
+    wizard.next()
+    assert wizard.currentId() == PAGE_PROTOCOL
+    assert page.fields["settle"].value() == pytest.approx(0.15)
+    w.shutdown()
+
+
+def test_the_protocol_page_warns_when_training_would_have_too_few_poses(qtbot):
+    """Found in the walk of 2026-12-25: 8 random poses recorded without a word, then training refused
+    with "only 8 of 8 random holds have a detected face", which reads like a face-detection fault."""
+    from faceapp.gui.record_page import PAGE_PROTOCOL
+    from faceapp.learn.training import MIN_HOLDS
+
+    w = window(qtbot, head="simulated")
+    wizard = w.pages.show("record")
+    wizard.head_page.skip.setChecked(True)
+    wizard.next()
+    qtbot.waitUntil(lambda: wizard.camera_page.result is not None and not wizard.busy(), timeout=30000)
+    wizard.next()
+    assert wizard.currentId() == PAGE_PROTOCOL
+    page = wizard.protocol_page
+    page.set_values({"random_frames": 8})
+    assert f"training needs at least {MIN_HOLDS}" in page.estimate_label.text()
+    assert page.isComplete()                      # a warning, not a refusal
+    page.set_values({"random_frames": MIN_HOLDS})
+    assert "training needs" not in page.estimate_label.text()
+    w.shutdown()
+
+
+def test_the_run_page_tells_when_the_head_missed_its_commands(qtbot, tmp_path):
+    """Found in the walk of 2026-12-25: read-back mismatches were written to dataset.json only."""
+    from faceapp.data.record.loop import RecordResult
+
+    w = window(qtbot, head="simulated")
+    run = w.pages.show("record").run_page
+    said = ["step 12: jaw_down at 140, commanded 190 (tolerance 8)", "step 30: jaw_down at 90, commanded 60"]
+    res = RecordResult(tmp_path, "complete", 64, 64, 64, 1.0, 5.0, 1000, warnings=said)
+    run._returned({"result": res, "summary": {}, "warnings": []})
+    text = run.info.text()
+    assert "2 steps where the head did not reach its command" in text and said[0] in text
+    assert "1 more, listed in dataset.json" in text
+    res = RecordResult(tmp_path, "complete", 64, 64, 64, 1.0, 5.0, 1000)
+    run.info.setText("")
+    run._returned({"result": res, "summary": {}, "warnings": []})
+    assert "did not reach" not in run.info.text()
+    w.shutdown()

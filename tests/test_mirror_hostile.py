@@ -266,10 +266,31 @@ def test_sigterm_during_a_long_wait_ends_the_mirror(model_file, face_rows, tmp_p
     csv = _csv(tmp_path, face_rows, edit=lambda i, row: {**row, "timestamp": str(3000 + 0.04 * i) if i >= 20
                                                           else row["timestamp"]})
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(str(ROOT / p) for p in ("", "plugins", "heads"))}
+    out_dir = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "faceapp", "mirror", "--model", str(model_file), "--camera",
-                             str(csv), "--clock", "real", "--calibrate-frames", "5", "--quiet"],
+                             str(csv), "--clock", "real", "--calibrate-frames", "5", "--quiet", "--out", str(out_dir)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
-    time.sleep(4.0)          # start-up, then 20 rows at 25 fps: the feed now waits for row 21
+
+    def rows_written() -> int:
+        files = list(tmp_path.rglob("mirror.csv"))
+        return max((len(f.read_text().splitlines()) - 1 for f in files), default=0)
+
+    # mirroring has begun and the rows stopped coming: the feed waits for row 21's far timestamp (how
+    # many rows come first depends on the load: a late row is skipped on the real clock).  Not a
+    # fixed sleep: on a loaded machine the start-up alone took longer than one, and SIGTERM came
+    # before the handler was installed
+    deadline, last, still_since = time.monotonic() + 120, -1, time.monotonic()
+    while proc.poll() is None and time.monotonic() < deadline:
+        n = rows_written()
+        if n != last:
+            last, still_since = n, time.monotonic()
+        elif n > 0 and time.monotonic() - still_since > 1.0:
+            break
+        time.sleep(0.1)
+    if proc.poll() is not None or last <= 0:
+        proc.kill()
+        proc.communicate()
+        pytest.fail("the mirror never reached the far timestamp")
     proc.terminate()
     try:
         out, err = proc.communicate(timeout=20)

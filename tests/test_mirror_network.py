@@ -37,7 +37,7 @@ import pytest
 from faceapp.cli import main
 from faceapp.data.observation import AU_NAMES, BLENDSHAPE_NAMES
 from faceapp.hardware.rig import resolve_head
-from sources_fixtures import Sender
+from sources_fixtures import Sender, free_port
 
 TIMEOUT = 20.0
 """Longest wait for the session to do one thing (the machine may be loaded); never reached when it works."""
@@ -90,14 +90,6 @@ def wait_until(predicate: Callable[[], bool], what: str, timeout: float = TIMEOU
             return
         time.sleep(0.02)
     raise AssertionError(f"timed out waiting for {what}" + (f": {state()}" if state else ""))
-
-
-def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    s = socket.socket(socket.AF_INET, kind)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def landmarks(row: dict[str, str]) -> np.ndarray:

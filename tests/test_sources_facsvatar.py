@@ -13,15 +13,7 @@ from faceapp.data.observation import AU_NAMES, BLENDSHAPE_NAMES
 from faceapp.util.errors import UserError
 from faceapp_cameras.facsvatar import FacsvatarSource, build_message, endpoint_of
 from faceapp_cameras.netsource import wait_for
-from sources_fixtures import read_face, read_frame, sent
-
-
-def _free_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+from sources_fixtures import free_port, read_face, read_frame, sent
 
 
 def test_endpoints():
@@ -34,7 +26,7 @@ def test_endpoints():
 
 def test_nothing_listening_is_a_clear_error():
     pytest.importorskip("zmq")
-    port = _free_port()
+    port = free_port(socket.SOCK_STREAM)
     with pytest.raises(UserError, match=f"nothing answers at tcp://127.0.0.1:{port}"):
         FacsvatarSource(f"facsvatar:tcp://127.0.0.1:{port}")
 

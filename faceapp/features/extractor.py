@@ -21,6 +21,9 @@ class Extractor:
     """True for an extractor that looks at grey levels only: a dataset's frames are then decoded
     straight to one channel (JPEG's luma without its colour: ~4x cheaper than decoding colour and
     converting, and within a grey level or two of that conversion)."""
+    runs_apart = False
+    """True when the extraction runs outside the caller's process (its waits free the GIL): a live
+    loop then extracts one frame ahead (:class:`~faceapp.live.feed.Feed`'s ``prepare``)."""
 
     def extract(self, frame: Frame) -> Observation:
         """Features of one frame; a frame without a face gives ``success = False``, never raises."""

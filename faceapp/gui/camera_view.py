@@ -1,26 +1,24 @@
 """The camera picture with the face overlays, in one pyqtgraph view.
 
 Following pyqtgraph's VideoSpeedTest: one :class:`pyqtgraph.ImageItem` in row-major order gets each
-frame with ``setImage(rgb, autoLevels=False)``, and the overlays are a fixed set of items whose
-data is replaced (one ``ScatterPlotItem`` for the 68 points, one curve for all contours, one for
-the face box, one per head-pose axis), so drawing a frame allocates no new graphics items.
+frame with ``setImage(rgb, levels=None)``, and the overlays are one hand-painted item
+(:class:`~faceapp.gui.overlay_item.FaceOverlay`) whose arrays are replaced, so drawing a frame
+allocates no graphics items and re-indexes nothing.
 """
 from __future__ import annotations
 
 import time
 from collections import deque
 
-import numpy as np
 import pyqtgraph as pg
 
 from faceapp.data.observation import Observation
 from faceapp.gui.camera_worker import Shown
-from faceapp.gui.overlay_geometry import NOSE_TIP, box_polyline, contour_polyline, pose_axes
+from faceapp.gui.overlay_item import OVERLAYS, FaceOverlay
 
-OVERLAYS = ("landmarks", "contours", "box", "pose")
 OVERLAY_LABELS = {"landmarks": "68 landmarks", "contours": "contours", "box": "face box",
                   "pose": "head-pose axes"}
-AXIS_COLORS = ((235, 70, 70), (70, 210, 90), (80, 140, 255))  # x red, y green, z blue
+__all__ = ["OVERLAYS", "OVERLAY_LABELS", "CameraView"]
 
 
 class CameraView(pg.GraphicsLayoutWidget):
@@ -35,18 +33,12 @@ class CameraView(pg.GraphicsLayoutWidget):
         self.viewbox.setMenuEnabled(False)
         self.image = pg.ImageItem(axisOrder="row-major")
         self.viewbox.addItem(self.image)
-        self.contours = pg.PlotCurveItem(pen=pg.mkPen((0, 230, 255, 190), width=1.5), connect="finite")
-        self.box = pg.PlotCurveItem(pen=pg.mkPen((255, 210, 60), width=2))
-        self.axes = [pg.PlotCurveItem(pen=pg.mkPen(c, width=3)) for c in AXIS_COLORS]
-        self.scatter = pg.ScatterPlotItem(size=5, pen=pg.mkPen((20, 20, 20), width=0.8),
-                                          brush=pg.mkBrush(255, 90, 200), pxMode=True)
-        for item in (self.contours, self.box, *self.axes, self.scatter):
-            self.viewbox.addItem(item)
+        self.overlay = FaceOverlay()
+        self.viewbox.addItem(self.overlay, ignoreBounds=True)
         self.placeholder = pg.TextItem("waiting for the camera…", color=(200, 200, 200), anchor=(0.5, 0.5))
         self.viewbox.addItem(self.placeholder)
         self.placeholder.setPos(320, 240)
         self.viewbox.setRange(xRange=(0, 640), yRange=(0, 480), padding=0.02)
-        self.visible = {k: True for k in OVERLAYS}
         self.frames_shown = 0
         self.landmark_frames_shown = 0
         self.last_observation: Observation | None = None
@@ -58,9 +50,13 @@ class CameraView(pg.GraphicsLayoutWidget):
         self._obs_seq = 0
 
     # -- overlays on/off ------------------------------------------------------------------------
+    @property
+    def visible(self) -> dict[str, bool]:
+        """Which overlays are switched on."""
+        return self.overlay.visible
+
     def set_overlay(self, name: str, on: bool) -> None:
-        self.visible[name] = bool(on)
-        self._draw_overlays(self.last_observation)
+        self.overlay.set_part(name, on)
 
     def set_message(self, text: str) -> None:
         """A line over the picture (before the first frame, or when the camera stopped)."""
@@ -80,11 +76,13 @@ class CameraView(pg.GraphicsLayoutWidget):
             # levels=None: a uint8 picture goes to the QImage as it is (levels=(0, 255) made pyqtgraph
             # rescale every frame: 0.66 ms against 0.01 ms a 640x480 frame, same pixels)
             self.image.setImage(rgb, autoLevels=False, levels=None)
-            self._set_visible(self.image, True)
+            if not self.image.isVisible():
+                self.image.setVisible(True)
             h, w = rgb.shape[:2]
             if self._image_shape != (h, w):
                 self._image_shape = (h, w)
                 self.viewbox.setRange(xRange=(0, w), yRange=(0, h), padding=0.0)
+                self.overlay.set_frame_size(w, h)
                 self.placeholder.setPos(w / 2, h / 2)
             if self.placeholder.isVisible():
                 self.set_message("")
@@ -96,7 +94,7 @@ class CameraView(pg.GraphicsLayoutWidget):
         if new_obs:
             self._obs_seq = shown.obs_seq
             self.last_observation = shown.observation
-            self._draw_overlays(shown.observation)
+            self.overlay.show_face(shown.observation)
         if new_frame and self._landmarks_drawn():
             self.landmark_frames_shown += 1
         return True
@@ -109,7 +107,7 @@ class CameraView(pg.GraphicsLayoutWidget):
         self._frame_seq = 0
         self._obs_seq = 0
         self.last_observation = None
-        self._draw_overlays(None)
+        self.overlay.show_face(None)
         self._shown_times.clear()
 
     def display_fps(self) -> float:
@@ -118,35 +116,4 @@ class CameraView(pg.GraphicsLayoutWidget):
         return (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 and t[-1] > t[0] else 0.0
 
     def _landmarks_drawn(self) -> bool:
-        return self.scatter.isVisible() and len(self.scatter.data) == 68
-
-    def _draw_overlays(self, obs: Observation | None) -> None:
-        ok = obs is not None and obs.success and np.isfinite(obs.landmarks_2d).all()
-        pts = obs.landmarks_2d if ok else None
-        self._set_visible(self.scatter, ok and self.visible["landmarks"])
-        if ok and self.visible["landmarks"]:
-            self.scatter.setData(pos=pts)
-        elif len(self.scatter.data):
-            self.scatter.clear()
-        self._set_visible(self.contours, ok and self.visible["contours"])
-        if ok and self.visible["contours"]:
-            poly = contour_polyline(pts)
-            self.contours.setData(poly[:, 0], poly[:, 1], connect="finite")
-        has_box = ok and obs.face_box is not None and self.visible["box"]
-        self._set_visible(self.box, has_box)
-        if has_box:
-            poly = box_polyline(obs.face_box)
-            self.box.setData(poly[:, 0], poly[:, 1])
-        axes = None
-        if ok and self.visible["pose"]:
-            size = obs.face_box[2] if obs.face_box is not None else float(np.ptp(pts[:, 0]))
-            axes = pose_axes(obs.pose_r, pts[NOSE_TIP], 0.45 * size)
-        for i, item in enumerate(self.axes):
-            self._set_visible(item, axes is not None)
-            if axes is not None:
-                item.setData(axes[i, :, 0], axes[i, :, 1])
-
-    @staticmethod
-    def _set_visible(item, on: bool) -> None:
-        if item.isVisible() != on:
-            item.setVisible(on)
+        return self.overlay.shows("landmarks")

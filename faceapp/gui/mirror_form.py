@@ -13,21 +13,27 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QFileDialog, QFormLayout, Q
 
 from faceapp.gui.messages import error_text
 from faceapp.gui.mirror_run import MirrorRequest, check_request, model_head
-from faceapp.gui.record_page import param_widget, widget_value
+from faceapp.gui.mirror_views import SourceFields
+from faceapp.gui.record_protocol import field_help, param_widget, widget_value
 from faceapp.live.mirror_settings import CLOCK, MIRROR_PARAMS, MirrorSettings
 from faceapp.plugins import Registries
 from faceapp.util.errors import UserError
 
 SOURCES = (("sim-person:identity=1", "simulated person, another face"),
            ("sim-person", "simulated person, the robot's own face"),
-           ("0", "webcam 0"))
+           ("0", "webcam 0"),
+           ("livelink:11111", "Live Link Face (iPhone) sending to UDP port 11111"),
+           ("ifacialmocap", "iFacialMocap (iPhone): give the phone's address"),
+           ("vmc:39539", "a VMC sender (VSeeFace, Warudo...) on UDP port 39539"),
+           ("facsvatar", "FACSvatar's ZeroMQ bridge"))
 MODEL_HEAD = "(the model's head)"
 FIELD_WIDTH = 150
 FORM_PARAMS = tuple(p for p in MIRROR_PARAMS if p is not CLOCK)
 """The form leaves out ``clock``: the page always runs on the real clock (an operator watches)."""
-SMOOTHING_FIELDS = {"ema_tau": ("ema",), "min_cutoff": ("one-euro",), "beta": ("one-euro",),
-                    "d_cutoff": ("one-euro",)}
-"""Fields shown only for the smoothing they tune."""
+SMOOTHING_FIELDS = {"ema_tau": ("ema",), "min_cutoff": ("one-euro", "auto"), "beta": ("one-euro", "auto"),
+                    "d_cutoff": ("one-euro", "auto")}
+"""Fields shown only for the smoothing they tune (``auto`` is one-euro for every source but a
+blendshape stream)."""
 MORE_FIELDS = ("frames", "neutral", "extractor", *SMOOTHING_FIELDS)
 """Fields behind *More settings* (the form stays short enough for a 1280x720 window)."""
 
@@ -59,8 +65,10 @@ class MirrorForm(QWidget):
             self.head_combo.addItem(name, name)
         self.head_combo.setToolTip("the head to drive; by default the one the model was trained for")
         self.record = QCheckBox("Record to")
-        self.record.setToolTip("write the session like `faceapp mirror --out DIR`: mirror.csv (a pose stream "
-                               "`faceapp play` replays), human.csv, robot.csv, neutral.json, summary.json")
+        self.record.setToolTip("keep the session in a new folder: the poses sent to the head (mirror.csv, "
+                               "which can be played back on the head), the human's and the robot's faces "
+                               "(human.csv, robot.csv), the neutral faces (neutral.json) and a summary "
+                               "(summary.json)")
         self.out_edit = QLineEdit()
         self.out_edit.setPlaceholderText("a new folder")
         self.out_edit.setObjectName("mirror_out")
@@ -68,6 +76,8 @@ class MirrorForm(QWidget):
         self.session_form.setFieldGrowthPolicy(QFormLayout.FieldGrowthPolicy.AllNonFixedFieldsGrow)
         self.session_form.addRow("Model", with_browse(self.model_edit, self._browse_model))
         self.session_form.addRow("Human", with_browse(self.source, self._browse_source))
+        self.source_fields = SourceFields(self.source)   # the source's help line; a network sender's port
+        self.source_fields.add_rows(self.session_form)
         self.session_form.addRow("Head", self.head_combo)
         self.session_form.addRow(self.record, with_browse(self.out_edit, self._browse_out))
         self.model_info = QLabel("")
@@ -86,7 +96,7 @@ class MirrorForm(QWidget):
             w.setFixedWidth(FIELD_WIDTH)
             self.fields[p.name] = w
             label = QLabel(p.label[0].upper() + p.label[1:])
-            label.setToolTip(p.help)
+            label.setToolTip(field_help(p))      # the field's own help, as the operator reads it
             self.settings_form.addRow(label, w)
         self.more = QToolButton()
         self.more.setText("More settings")
@@ -186,14 +196,16 @@ class MirrorForm(QWidget):
             self.model_info.setText(f"<span style='color:#d1242f'>{error_text(exc)}</span>")
             return
         rmse = meta.get("test_mean_rmse")
+        fit = f", test RMSE {rmse:.1f}" if isinstance(rmse, (int, float)) else ""   # 15.5, not 15.5427
         self.model_info.setText(f"{meta.get('feature_kind', '?')} + {meta.get('model', '?')} for "
                                 f"<b>{head.name}</b>, {len(meta.get('actuators', []))} actuators, extractor "
-                                f"{meta.get('extractor', '?')}" + (f", test RMSE {rmse:g}" if rmse is not None else ""))
+                                f"{meta.get('extractor', '?')}{fit}")
         self.model_changed.emit(head, list(meta.get("actuators", head.learned_names)))
 
     def set_enabled(self, on: bool) -> None:
         """Choices are fixed while a session runs (they are the session's)."""
-        for w in (self.model_edit, self.source, self.head_combo, self.record, self.out_edit, *self.fields.values()):
+        for w in (self.model_edit, self.source, self.source_fields.field, self.head_combo, self.record, self.out_edit,
+                  *self.fields.values()):
             w.setEnabled(on)
         for b in self.findChildren(QPushButton):
             b.setEnabled(on)

@@ -13,7 +13,9 @@ A thin view over :mod:`faceapp.live.mirror_job` (what ``faceapp mirror`` runs):
   *Stop* (or Esc) ends it and the loop eases the head to neutral;
 - the human's picture with landmarks beside the robot's (for the simulated head, its rendered face,
   filmed by a ``sim`` camera on the session's own transport), a bar per actuator for the commanded
-  values, and each stage's latency, refreshed by a display timer from the newest row.
+  values, and each stage's latency, refreshed by a display timer from the newest row;
+- a network sender of ARKit blendshapes (Live Link Face...) has no picture: its blendshapes are
+  bars in the picture's place (:mod:`faceapp.gui.blendshape_view`), its packets counted beside.
 
 Every command goes through the session's transport and so its safety stage; errors (a bad model
 file, a missing video) are shown as messages.
@@ -28,13 +30,14 @@ from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtWidgets import (QGridLayout, QHBoxLayout, QLabel, QPushButton, QScrollArea, QSizePolicy,
                                QVBoxLayout, QWidget)
 
+from faceapp.gui.blendshape_view import HumanSide
 from faceapp.gui.camera_view import CameraView
-from faceapp.gui.camera_worker import CameraRequest, CameraWorker, Shown
+from faceapp.gui.camera_worker import CameraRequest, CameraWorker
 from faceapp.gui.messages import error_text
 from faceapp.gui.mirror_form import MirrorForm
-from faceapp.gui.mirror_run import LiveState, MirrorRequest, mirror_job, model_head, summary_text
+from faceapp.gui.mirror_run import LiveState, MirrorRequest, alignment_text, mirror_job, model_head, summary_text
 from faceapp.gui.mirror_screenshot import prepare
-from faceapp.gui.mirror_views import BARS_LEGEND, BARS_TIP, ActuatorBars, LatencyPanel
+from faceapp.gui.mirror_views import BARS_LEGEND, BARS_TIP, ActuatorBars, LatencyPanel, PacketPanel
 from faceapp.gui.worker import Worker
 from faceapp.hardware.rig import open_camera
 from faceapp.plugins import Registries
@@ -70,7 +73,6 @@ class MirrorPage(QWidget):
         self.error = ""
         self._seq = 0
         self._mirrored = 0
-        self._fit_landmarks = False
         self._active = False
         self._last_numbers = 0.0
 
@@ -116,7 +118,8 @@ class MirrorPage(QWidget):
         scroll.setFixedWidth(380)
 
         # -- live views ---------------------------------------------------------------------------
-        self.human_view = CameraView()
+        self.human = HumanSide()        # the picture, or a blendshape sender's bars in its place
+        self.human_view = self.human.picture
         self.human_view.set_message("the human's face appears here")
         self.robot_view = CameraView()
         self.robot_view.set_message("the robot's face appears here")
@@ -135,11 +138,13 @@ class MirrorPage(QWidget):
         self.bars.setMaximumHeight(270)
         self.bars.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Minimum)
         self.latency = LatencyPanel()
+        self.packets = PacketPanel()     # shown for a network sender
+        self.packets.hide()
         grid = QGridLayout()
         grid.setContentsMargins(0, 0, 0, 0)
         grid.addWidget(self.human_title, 0, 0)
         grid.addWidget(self.robot_title, 0, 1)
-        grid.addWidget(self.human_view, 1, 0)
+        grid.addWidget(self.human, 1, 0)
         grid.addWidget(self.robot_view, 1, 1)
         bars_box = QVBoxLayout()
         legend = QLabel(BARS_LEGEND)
@@ -151,6 +156,7 @@ class MirrorPage(QWidget):
         bottom = QHBoxLayout()
         bottom.addLayout(bars_box, 1)
         bottom.addWidget(self.latency, 0, Qt.AlignmentFlag.AlignTop)
+        bottom.addWidget(self.packets, 0, Qt.AlignmentFlag.AlignTop)
         grid.addLayout(bottom, 2, 0, 1, 2)
         grid.setRowStretch(1, 1)
         grid.setRowStretch(2, 0)
@@ -186,10 +192,9 @@ class MirrorPage(QWidget):
             return None
         self.summary = None
         self._seq = self._mirrored = 0
-        self._fit_landmarks = False
         self.latency.clear()
-        self.human_view.reset()
-        self.human_view.set_message("opening…")
+        self.human.start("opening…")
+        self.packets.hide()
         _set_title(self.human_title, f"<b>Human</b>: {request.camera}")
         self.live = LiveState()
         self.worker = Worker(mirror_job, request, self.live, self.reg, self._release_port(request), parent=self)
@@ -240,6 +245,8 @@ class MirrorPage(QWidget):
         if session is None:
             return
         loop = session.loop
+        self.human.opened(loop.feed.source)
+        self.packets.setVisible(callable(getattr(loop.feed.source, "counters", None)))
         learned = list(loop.model.actuators) + [n.actuator for n in loop.neck]
         self.bars.set_head(loop.head, learned)
         d = session.describe
@@ -260,7 +267,7 @@ class MirrorPage(QWidget):
             self.robot_view.reset()
             self.robot_view.set_message(f"{loop.head.name}: no picture of the robot here (see the bars)")
         self.message.emit("info", f"mirror: {d.get('model')} → {loop.head.name}, human {d.get('camera')}, "
-                                  f"alignment {loop.settings.alignment}, smoothing {loop.settings.smoothing}")
+                                  f"{alignment_text(loop)}, smoothing {loop.settings.smoothing}")
 
     def _tick(self) -> None:
         if self.robot is not None:
@@ -274,21 +281,15 @@ class MirrorPage(QWidget):
             return
         self._seq = snap.seq
         row = snap.row
-        if snap.rgb is None and row.success and not self._fit_landmarks:
-            pts = row.human.landmarks_2d
-            if np.isfinite(pts).all():      # no picture (an OpenFace CSV): frame the landmarks
-                lo, hi = pts.min(axis=0), pts.max(axis=0)
-                self.human_view.viewbox.setRange(xRange=(lo[0], hi[0]), yRange=(lo[1], hi[1]), padding=0.15)
-                self.human_view.set_message("")
-                self._fit_landmarks = True
-        self.human_view.show_latest(Shown(rgb=snap.rgb, frame_seq=snap.seq if snap.rgb is not None else 0,
-                                          observation=row.human, obs_seq=snap.seq))
+        self.human.show_row(snap.seq, snap.rgb, row.human, numbers)
         self.bars.show_command(row.command, row.truth, numbers=numbers)
         session = self.live.session
         if numbers:
             self._last_numbers = now
             self.latency.show_times(row.times, snap.medians, snap.fps, snap.rows, snap.dropped,
                                     snap.behind, snap.skipped)
+            if snap.packets is not None:
+                self.packets.show_counts(snap.packets, snap.silent, self.running)
         if row.state == "calibrating":
             k = session.loop.settings.calibrate_frames if session is not None else "?"
             self.status.setText(f"calibrating the neutral face: {snap.calibrated} of {k} frames (look neutral)")
@@ -296,7 +297,7 @@ class MirrorPage(QWidget):
             text = STATE_TEXT.get(row.state, row.state)
             if row.state == "mirroring" and session is not None:
                 st = session.loop.settings
-                text += f" (alignment {st.alignment}, smoothing {st.smoothing})"
+                text += f" ({alignment_text(session.loop)}, smoothing {st.smoothing})"
             self.status.setText(text)
             self._mirrored += row.state == "mirroring"
 

@@ -13,6 +13,8 @@ Each row carries its frame's picture (``MirrorRow.image``), which the display sh
 The extractors named in :data:`PROCESS_EXTRACTORS` run in a process of their own
 (:mod:`faceapp.features.extract_process`): dlib holds the GIL for its whole shape prediction, which in
 this process would stall the page's painting and the renderers of the simulated person and robot.
+So does the simulated person (:data:`PROCESS_SOURCES`, :mod:`faceapp.hardware.source_process`): its
+render costs a core's 8-11 ms a frame, which the page's painting and the loop need.
 
 Thread-safe by a lock; nothing here imports Qt.
 """
@@ -30,6 +32,7 @@ import numpy as np
 
 from faceapp.features.extract_process import in_process_registries
 from faceapp.hardware.head import Head
+from faceapp.hardware.source_process import sources_in_processes
 from faceapp.learn.modelfile import read_manifest, trained_head
 from faceapp.live.feed import Feed
 from faceapp.live.mirror import MirrorRow
@@ -47,6 +50,8 @@ picture: the view then shows the landmarks alone."""
 LATENCY_WINDOW = 60
 """Rows the live latency medians are taken over (about 2 s at 30 fps)."""
 PROCESS_EXTRACTORS: tuple[str, ...] = ("dlib68",)
+PROCESS_SOURCES: tuple[str, ...] = ("sim-person",)
+"""Human sources the page opens in a process of their own (standalone kinds that render)."""
 """Extractor kinds the page runs in a process of their own (see the module docstring); the others
 (``sim`` reads the ground truth, ``openface`` runs its own binary) cost this process little."""
 
@@ -82,6 +87,10 @@ class Snapshot:
     """A recording's frames skipped so far to keep to its own speed (see :class:`~faceapp.live.feed.Feed`)."""
     behind: float = 0.0
     """The furthest the loop has been behind the recording's clock so far, seconds."""
+    packets: dict[str, int] | None = None
+    """A network source's counters (received, dropped, malformed...); None for any other source."""
+    silent: float | None = None
+    """Seconds since the network source's last frame arrived (None before the first)."""
 
 
 class LiveState:
@@ -110,6 +119,7 @@ class LiveState:
             s = self._snap
             if feed is not None:
                 s.dropped, s.skipped, s.behind = feed.dropped, feed.skipped, feed.behind_max
+                s.packets, s.silent = packet_counters(feed.source)
             self._times.append(row.times)
             self._stamps.append(now)
             calibrating = row.state == "calibrating"
@@ -138,7 +148,18 @@ class LiveState:
                     vals = [t[stage] for t in self._times if t.get(stage) is not None]
                     medians[stage] = float(np.median(vals)) if vals else None
             return Snapshot(s.seq, s.row, s.rgb, s.rows, fps, medians, s.calibrated,
-                            None if s.describe is None else dict(s.describe), s.dropped, s.skipped, s.behind)
+                            None if s.describe is None else dict(s.describe), s.dropped, s.skipped, s.behind,
+                            None if s.packets is None else dict(s.packets), s.silent)
+
+
+def packet_counters(source: Any) -> tuple[dict[str, int] | None, float | None]:
+    """A network source's packet counters and seconds since its last frame (``(None, None)`` for a
+    source that counts no packets); taken on the loop's thread, beside the feed's counters."""
+    counters = getattr(source, "counters", None)
+    if not callable(counters):
+        return None, None
+    silent = getattr(source, "silent_for", None)
+    return dict(counters()), silent() if callable(silent) else None
 
 
 def picture(image: np.ndarray | None) -> np.ndarray | None:
@@ -153,6 +174,83 @@ def picture(image: np.ndarray | None) -> np.ndarray | None:
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
+@dataclass(frozen=True)
+class NetworkKind:
+    """A network sender the Mirror page offers: the field the operator fills (a port, the phone's
+    address, an endpoint), its default, one line of help and, for its tooltip, how to set it up."""
+
+    field: str
+    default: str
+    help: str
+    how: str
+    port_after: str = ""
+    """Where the port is in the field: "" (the field is the port), ":" (after the last colon), or
+    "-" (no port to check)."""
+
+
+NETWORK_KINDS: dict[str, NetworkKind] = {
+    "livelink": NetworkKind("Port", "11111", "Live Link Face (iPhone) over UDP",
+                            "In the Live Link Face app: Settings, Live Link, add a target with this computer's "
+                            "address and this port."),
+    "ifacialmocap": NetworkKind("Phone address", "", "iFacialMocap (iPhone): its address",
+                                "The address the iFacialMocap app shows; the page asks the phone to stream to "
+                                "UDP port 49983. Left empty, the page only listens (for a phone already sending "
+                                "here).", "-"),
+    "vmc": NetworkKind("Port", "39539", "a VMC sender (VSeeFace, Warudo...)",
+                       "In the sender: VMC protocol output to this computer's address and this UDP port."),
+    "facsvatar": NetworkKind("Endpoint", "tcp://127.0.0.1:5571", "FACSvatar's ZeroMQ bridge",
+                             "The address FACSvatar's bridge publishes on (needs the pyzmq package).", ":"),
+}
+"""The network sources by spec prefix (``kind`` or ``kind:FIELD``)."""
+SENDER_STOPPED_S = 1.0
+"""Seconds without a frame after which the page says the sender stopped (the summary's threshold)."""
+
+
+def split_network(spec: str) -> tuple[str, str] | None:
+    """``(kind, field)`` of a network source spec, None for any other source."""
+    kind, _, rest = spec.strip().partition(":")
+    return (kind, rest) if kind in NETWORK_KINDS else None
+
+
+def source_help(spec: str) -> tuple[str, str]:
+    """What the human source ``spec`` is, for the operator: one short line, and a longer tooltip."""
+    spec = spec.strip()
+    net = split_network(spec)
+    if net is not None:
+        return NETWORK_KINDS[net[0]].help, NETWORK_KINDS[net[0]].how
+    if spec.startswith("sim-person"):
+        line = "a simulated person, no camera needed"
+        return line, line + "; its true values are known, so the page marks them on the bars"
+    if spec.isdigit():
+        return f"webcam {spec} of this computer", "a camera plugged into this computer, by its number (0: the first)"
+    if spec.lower().endswith(".csv"):
+        return "a CSV file: OpenFace or Live Link Face", "a CSV file replayed at its own speed: an OpenFace CSV, " \
+            "or a Live Link Face export (its blendshapes shown as bars)"
+    line = "a video file or an image folder" if spec else "choose a human source"
+    return line, "a webcam number, a video file, an image folder, a CSV file, or a network sender from the list"
+
+
+def check_source(spec: str) -> None:
+    """A network source's port in plain words (the rest is said when the source opens)."""
+    net = split_network(spec)
+    if net is None:
+        return
+    kind, rest = net
+    nk = NETWORK_KINDS[kind]
+    if nk.port_after == "-" or not rest:
+        return
+    port = rest.rsplit(":", 1)[-1] if nk.port_after == ":" or ":" in rest else rest
+    if nk.port_after == ":" and port.startswith("//"):
+        return                                   # an endpoint without a port: the source's default
+    if not (port.isascii() and port.isdigit()) or not 1 <= int(port) <= 65535:
+        raise UserError(f"Human, {nk.field.lower()}: {port!r} is not a port number; give a whole number from "
+                        f"1024 to 65535 (the port the sender sends to; the usual one is "
+                        f"{nk.default.rsplit(':', 1)[-1]})")
+    if int(port) < 1024:
+        raise UserError(f"Human, {nk.field.lower()}: port {port} needs administrator rights; use one from 1024 "
+                        f"to 65535 (the usual one is {nk.default.rsplit(':', 1)[-1]})")
+
+
 def check_request(request: MirrorRequest) -> None:
     """What can be said before anything opens: a model file that is not there, a recording folder
     that is a file.  (The session says the rest: a video that is missing, a bad model file.)"""
@@ -165,6 +263,7 @@ def check_request(request: MirrorRequest) -> None:
         raise UserError(f"model file {path} is a folder; choose the .faceapp file")
     if not request.camera.strip():
         raise UserError("choose a human source: a webcam index, a video, an OpenFace CSV or sim-person")
+    check_source(request.camera)
     if request.out is not None and Path(request.out).is_file():
         raise UserError(f"recording folder {request.out} is a file; choose a folder")
 
@@ -179,9 +278,9 @@ def mirror_job(request: MirrorRequest, live: LiveState, reg: Registries,
     check_request(request)
     if wait_port is not None:
         wait_port()
+    apart = sources_in_processes(in_process_registries(reg, PROCESS_EXTRACTORS), PROCESS_SOURCES)
     session = open_session(request.model, request.camera, request.settings, head_name=request.head,
-                           port=request.port, out=request.out, stop=stop,
-                           reg=in_process_registries(reg, PROCESS_EXTRACTORS), clock=RealClock())
+                           port=request.port, out=request.out, stop=stop, reg=apart, clock=RealClock())
     loop = session.loop
     try:
         live.opened(session)
@@ -207,6 +306,15 @@ def model_head(path: str | Path, reg: Registries) -> tuple[Head, dict[str, Any]]
     return trained_head(meta, reg, source=str(path))[0], meta
 
 
+def alignment_text(loop: Any) -> str:
+    """How the loop aligns the human to the robot, for the status line: the geometric route's
+    alignment, or the AU route (whose own per-AU range alignment replaces it)."""
+    route = getattr(loop, "route", None)
+    if route is not None:
+        return f"AU route from the {'blendshapes' if route.signal == 'blendshapes' else 'AUs'}"
+    return f"alignment {loop.settings.alignment}"
+
+
 ENDED = {"stopped": "stopped", "frames": "done", "source ended": "the source ended",
          "source failed": "the source failed", "transport failed": "the transport failed"}
 
@@ -223,9 +331,9 @@ def summary_text(s: dict[str, Any]) -> str:
                  f"{frames_text(s['skipped_frames'])} skipped to keep to "
                  "its own speed")
     if s.get("rmse_mean") is not None:
-        text += (f"<br>mean RMSE against the person's true values {s['rmse_mean']:g} "
-                 f"(predicting their mean: {s.get('baseline_rmse_mean', float('nan')):g})")
+        text += (f"<br>mean RMSE against the person's true values {s['rmse_mean']:.1f} "
+                 f"(predicting their mean: {s.get('baseline_rmse_mean', float('nan')):.1f})")
     if s.get("out"):
         csv = Path(s["out"]) / "mirror.csv"
-        text += f"<br>recorded to {csv} (replay: faceapp play {csv})"
+        text += f"<br>recorded to {csv} (to replay it on a head: faceapp play {csv}, in a terminal)"
     return text

@@ -9,8 +9,9 @@ import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt
 from PySide6.QtGui import QFont
-from PySide6.QtWidgets import QGridLayout, QGroupBox, QLabel
+from PySide6.QtWidgets import QComboBox, QGridLayout, QGroupBox, QLabel, QLineEdit
 
+from faceapp.gui.mirror_run import NETWORK_KINDS, SENDER_STOPPED_S, source_help, split_network
 from faceapp.hardware.head import Head
 from faceapp.live.mirror_files import STAGES
 from faceapp.util.progress import frames_text
@@ -24,6 +25,33 @@ OTHER = (160, 160, 170)
 TRUTH = (220, 60, 40)
 
 
+def still_bars(widget: pg.PlotWidget) -> QFont:
+    """Make ``widget`` a still horizontal bar chart (no menu, mouse or buttons; rows top down; a
+    light vertical grid; small ticks); returns its tick font."""
+    p = widget.getPlotItem()
+    p.setMenuEnabled(False)
+    p.setMouseEnabled(False, False)
+    p.hideButtons()
+    p.invertY(True)
+    p.showGrid(x=True, y=False, alpha=0.25)
+    font = QFont(widget.font().family(), 8)
+    for axis in ("left", "bottom"):
+        p.getAxis(axis).setStyle(tickFont=font)
+    return font
+
+
+def value_labels(plot: pg.PlotItem, n: int, font: QFont) -> list[pg.TextItem]:
+    """One empty text beside each of ``n`` bars (rows 0..n-1, just right of a full bar)."""
+    out = []
+    for i in range(n):
+        t = pg.TextItem("", color=(40, 40, 40), anchor=(0, 0.5))
+        t.setFont(font)
+        t.setPos(1.01, i)
+        plot.addItem(t)
+        out.append(t)
+    return out
+
+
 class ActuatorBars(pg.PlotWidget):
     """One horizontal bar per actuator of the head: the commanded value as a share of the
     actuator's range (its value written beside it), a grey tick at neutral and, when the source
@@ -33,15 +61,7 @@ class ActuatorBars(pg.PlotWidget):
     def __init__(self, parent: Any = None):
         super().__init__(parent, background="w")
         p = self.getPlotItem()
-        p.setMenuEnabled(False)
-        p.setMouseEnabled(False, False)
-        p.hideButtons()
-        p.invertY(True)
-        p.showGrid(x=True, y=False, alpha=0.25)
-        self.tick_font = QFont(self.font().family(), 8)
-        p.getAxis("left").setStyle(tickFont=self.tick_font)
-        p.getAxis("bottom").setStyle(tickFont=self.tick_font)
-
+        self.tick_font = still_bars(self)
         p.getAxis("bottom").setTicks([[(0, "min"), (0.25, ""), (0.5, "half"), (0.75, ""), (1, "max")]])
         self.bars = pg.BarGraphItem(x0=[0], y=[0], height=0.62, width=[0])
         self.neutral_marks = pg.ScatterPlotItem(symbol="|", size=14, pen=pg.mkPen((90, 90, 90), width=2))
@@ -69,13 +89,7 @@ class ActuatorBars(pg.PlotWidget):
                           pens=[pg.mkPen(None)] * n)
         self.neutral_marks.setData(x=self._share(head.neutral), y=np.arange(n))
         self.truth_marks.clear()
-        self.texts = []
-        for i in range(n):
-            t = pg.TextItem("", color=(40, 40, 40), anchor=(0, 0.5))
-            t.setFont(self.tick_font)
-            t.setPos(1.01, i)
-            p.addItem(t)
-            self.texts.append(t)
+        self.texts = value_labels(p, n, self.tick_font)
         p.getAxis("left").setTicks([[(i, a.label) for i, a in enumerate(head.actuators)]])
         p.setRange(xRange=(-0.04, 1.12), yRange=(-0.6, n - 0.4), padding=0)
         self.values = None
@@ -168,3 +182,87 @@ class LatencyPanel(QGroupBox):
 
 def _ms(v: float | None) -> str:
     return "–" if v is None else (f"{v:.2f}" if v < 10 else f"{v:.1f}")
+
+
+class SourceFields:
+    """Under the Human source: one line of help for the chosen source and, for a network sender, the
+    field it needs (a port, the phone's address, an endpoint), kept in step with the source's text
+    (``kind:FIELD``), so the operator fills a port instead of editing a spec."""
+
+    def __init__(self, source: QComboBox):
+        self.source = source
+        self.help = QLabel("")
+        self.help.setObjectName("mirror_source_help")
+        self.help.setWordWrap(True)
+        self.help.setStyleSheet("color: #555;")
+        self.label = QLabel("Port")
+        self.field = QLineEdit()
+        self.field.setObjectName("mirror_source_field")
+        self.field.textEdited.connect(self._edited)
+        source.currentTextChanged.connect(self._source_changed)
+        self._kind = ""
+        self._form: Any = None
+
+    def add_rows(self, form: Any) -> None:
+        form.addRow("", self.help)
+        form.addRow(self.label, self.field)
+        self._form = form
+        self._source_changed(self.source.currentText())
+
+    def _source_changed(self, text: str) -> None:
+        line, how = source_help(text)
+        self.help.setText(line)
+        for w in (self.help, self.field):
+            w.setToolTip(how)
+        net = split_network(text)
+        self._kind = net[0] if net else ""
+        if net is not None:
+            nk = NETWORK_KINDS[net[0]]
+            self.label.setText(nk.field)
+            self.field.setPlaceholderText(nk.default or "empty: only listen")
+            if self.field.text() != net[1]:
+                self.field.setText(net[1])
+        if self._form is not None:
+            self._form.setRowVisible(self.field, net is not None)
+
+    def _edited(self, text: str) -> None:
+        if self._kind:
+            self.source.setCurrentText(f"{self._kind}:{text.strip()}" if text.strip() else self._kind)
+
+
+class PacketPanel(QGroupBox):
+    """A network sender's packets: received, dropped (a newer one came before the loop took it),
+    malformed (could not be read: counted and skipped) and frames without a face; and whether the
+    sender is still sending ("sender stopped" after :data:`SENDER_STOPPED_S` without a frame)."""
+
+    def __init__(self, parent: Any = None):
+        super().__init__("Packets from the sender", parent)
+        grid = QGridLayout(self)
+        grid.setContentsMargins(6, 4, 6, 4)
+        grid.setVerticalSpacing(1)
+        self.counts: dict[str, QLabel] = {}
+        for i, (key, text) in enumerate((("received", "received"), ("dropped", "dropped"),
+                                         ("malformed", "malformed"), ("no_face", "without a face"))):
+            grid.addWidget(QLabel(text), i, 0)
+            lbl = QLabel("–")
+            lbl.setAlignment(Qt.AlignmentFlag.AlignRight)
+            lbl.setObjectName(f"packets_{key}")
+            grid.addWidget(lbl, i, 1)
+            self.counts[key] = lbl
+        self.state = QLabel("–")
+        self.state.setObjectName("packets_state")
+        self.state.setWordWrap(True)
+        grid.addWidget(self.state, 4, 0, 1, 2)
+        self.setToolTip("dropped: a newer packet came before the loop took it (normal when the sender is faster "
+                        "than the loop); malformed: a packet that could not be read, counted and skipped")
+
+    def show_counts(self, packets: Mapping[str, int], silent: float | None, running: bool = True) -> None:
+        for key, lbl in self.counts.items():
+            lbl.setText(f"{packets.get(key, 0):,}")
+        if not packets.get("received"):
+            text, colour = "waiting for the sender: nothing received yet", "#9a6700"
+        elif silent is not None and silent > SENDER_STOPPED_S:
+            text, colour = f"sender stopped: nothing for {silent:.1f} s", "#d1242f"
+        else:
+            text, colour = ("receiving" if running else "the session ended"), "#1a7f37"
+        self.state.setText(f"<b style='color:{colour}'>{text}</b>")

@@ -17,7 +17,7 @@ from faceapp.data.record.rigcheck import CameraCheck, PoseCheck, camera_check, t
 from faceapp.gui.camera_view import CameraView
 from faceapp.gui.camera_worker import Shown
 from faceapp.gui.messages import error_text
-from faceapp.gui.record_host import WizardHost
+from faceapp.gui.record_host import WizardHost, complete_changed
 from faceapp.gui.record_rig import Rig, frame_pixmap, pick_extractor
 from faceapp.hardware.head import Head
 from faceapp.hardware.rig import default_camera
@@ -71,7 +71,7 @@ class HeadPage(QWizardPage):
         self.head.currentIndexChanged.connect(self._head_changed)
         for sig in (self.transport.currentIndexChanged, self.port.textChanged, self.camera.textChanged):
             sig.connect(self._invalidate)
-        self.skip.toggled.connect(lambda _on: self.completeChanged.emit())
+        self.skip.toggled.connect(lambda _on: complete_changed(self))
         self.test_button.clicked.connect(self.run_test)
 
     def select_head(self, head: Head) -> None:
@@ -91,7 +91,7 @@ class HeadPage(QWizardPage):
         self.result = None
         self.w.close_rig()
         self.status.setText("not tested yet")
-        self.completeChanged.emit()
+        complete_changed(self)
 
     def settings(self) -> tuple[Head, str | None, str | None, str]:
         return (self.current_head(), self.transport.currentData() or None, self.port.text().strip() or None,
@@ -117,7 +117,7 @@ class HeadPage(QWizardPage):
         self.status.setStyleSheet("" if check.seen else "color: #d1242f;")
         self.neutral_img.setPixmap(frame_pixmap(check.neutral_frame.image, 240))
         self.pose_img.setPixmap(frame_pixmap(check.pose_frame.image, 240))
-        self.completeChanged.emit()
+        complete_changed(self)
 
     def _failed(self, exc: BaseException) -> None:
         self.status.setText(f"test failed: {error_text(exc)}")
@@ -193,7 +193,10 @@ class CameraPage(QWizardPage):
         self.status.setText("\n".join(("✔ " if ok else "✘ ") + line if i == 1 else "• " + line
                                       for i, line in enumerate(check.lines())))
         self.status.setStyleSheet("" if ok else "color: #d1242f;")
-        self.completeChanged.emit()
+        complete_changed(self)
+        # a check that ends after the operator went on (with the checks skipped, Next does not wait
+        # for it): the protocol page's estimate now has the measured frame rate and frame size
+        self.w.protocol_page.update_estimate()
 
     def _failed(self, exc: BaseException) -> None:
         self.status.setText(f"camera check failed: {error_text(exc)}")

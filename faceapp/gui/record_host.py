@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Any, Callable, Protocol
 
 import numpy as np
-from PySide6.QtWidgets import QCheckBox
+from PySide6.QtWidgets import QCheckBox, QWizardPage
 
 from faceapp.data.record import RecordRequest
 from faceapp.gui.record_rig import Rig
@@ -33,6 +33,8 @@ class HeadStep(Protocol):
 
 class ProtocolStep(Protocol):
     def values(self) -> dict[str, Any]: ...
+
+    def update_estimate(self, *_: Any) -> None: ...
 
 
 class OutputStep(Protocol):
@@ -80,4 +82,19 @@ class WizardHost(Protocol):
     def restart(self) -> None: ...
 
 
-__all__ = ["HeadStep", "OutputStep", "ProtocolStep", "RigSettings", "RunStep", "WizardHost"]
+def complete_changed(page: QWizardPage) -> None:
+    """``page.completeChanged``, said only while ``page`` is the wizard's current page.
+
+    QWizard answers every page's ``completeChanged`` by recomputing its buttons with its page area
+    hidden for a moment (its anti-flicker widget), and a spin box hidden while it is typed in
+    rewrites its text from its value.  A check's result that arrives after the operator went on
+    (the camera check started on its page, finished while the protocol page's "0.1" of "0.15" was
+    typed) turned it into "0.100 s", so the "5" landed after the unit and was refused.  The
+    buttons only follow the current page, and QWizard asks a page whether it is complete when it
+    becomes current, so a page that is not current has nothing to say."""
+    wizard = page.wizard()
+    if wizard is not None and wizard.currentPage() is page:
+        page.completeChanged.emit()
+
+
+__all__ = ["HeadStep", "OutputStep", "ProtocolStep", "RigSettings", "RunStep", "WizardHost", "complete_changed"]

@@ -12,7 +12,7 @@ from PySide6.QtWidgets import (QCheckBox, QFileDialog, QHBoxLayout, QLabel, QLin
 
 from faceapp.data.dataset import META_FILE, read_meta
 from faceapp.data.record import RecordRequest, plan_recording
-from faceapp.gui.record_host import WizardHost
+from faceapp.gui.record_host import WizardHost, complete_changed
 from faceapp.util.errors import UserError
 from faceapp.util.progress import frames_text
 
@@ -65,7 +65,7 @@ class OutputPage(QWizardPage):
         if not text:
             self.status.setText("choose a folder")
             self.resume.setVisible(False)
-            self.completeChanged.emit()
+            complete_changed(self)
             return
         out = Path(text).expanduser()
         status = recording_status(out) if (out / META_FILE).is_file() else None
@@ -98,7 +98,7 @@ class OutputPage(QWizardPage):
             else:
                 self.status.setText(f"a new dataset will be recorded into {self.plan.out}")
             self.status.setStyleSheet("")
-        self.completeChanged.emit()
+        complete_changed(self)
 
     def _refuse(self, message: str) -> None:
         """A folder neither resume nor a new recording can use: say why, offer no resume."""
@@ -106,7 +106,7 @@ class OutputPage(QWizardPage):
         self.resume.setChecked(False)
         self.status.setText(message)
         self.status.setStyleSheet("color: #d1242f;")
-        self.completeChanged.emit()
+        complete_changed(self)
 
     def isComplete(self) -> bool:  # noqa: N802
         return self.plan is not None

@@ -13,8 +13,9 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout
 
 from faceapp.data.record import RECORD_PARAMS
 from faceapp.data.record.estimate import Estimate, estimate
-from faceapp.gui.record_host import WizardHost
+from faceapp.gui.record_host import WizardHost, complete_changed
 from faceapp.gui.record_rig import format_bytes
+from faceapp.learn.training import MIN_HOLDS
 from faceapp.util.errors import UserError
 from faceapp.util.params import Param
 from faceapp.util.progress import format_duration, frames_text
@@ -127,6 +128,9 @@ class ProtocolPage(QWizardPage):
                 if hasattr(w, sig):
                     getattr(w, sig).connect(self.update_estimate)
                     break
+        # the settle time follows the head until the operator sets it (initializePage sets it with the
+        # box's signals blocked, so only an edit lands here); Back, Next or "Record another" keep it
+        self.fields["settle"].valueChanged.connect(self._settle_set)
         self.estimate_label = QLabel()
         self.estimate_label.setObjectName("estimate")
         self.estimate_label.setStyleSheet("font-size: 11pt; padding: 4px; background: #eef4fb; border-radius: 4px;")
@@ -150,6 +154,9 @@ class ProtocolPage(QWizardPage):
             settle.blockSignals(False)
         self.update_estimate()
 
+    def _settle_set(self, *_: Any) -> None:
+        self.w.protocol_touched = True
+
     def set_values(self, values: dict[str, Any]) -> None:
         for name, v in values.items():
             w = self.fields[name]
@@ -169,13 +176,14 @@ class ProtocolPage(QWizardPage):
 
     def update_estimate(self, *_: Any) -> None:
         """Recompute the estimates; ``completeChanged`` only when the page's completeness changed.
-        On that signal QWizard re-lays out its buttons and hides and shows its page area, and a
-        spin box shown again rewrites its text from its value: typing "0.3" into a field whose
-        every keystroke changed the value became "0.000 s" after the "0" (the rest refused)."""
+        On that signal QWizard re-lays out its buttons with its page area hidden for a moment, and a
+        spin box hidden while it is typed in rewrites its text from its value: typing "0.3" into a
+        field whose every keystroke changed the value became "0.000 s" after the "0" (the rest
+        refused).  See :func:`~faceapp.gui.record_host.complete_changed` for the other pages'."""
         was = self.current is not None
         self._estimate()
         if (self.current is not None) != was:
-            self.completeChanged.emit()
+            complete_changed(self)
 
     def _estimate(self) -> None:
         head = self.w.head_page.current_head()
@@ -196,10 +204,21 @@ class ProtocolPage(QWizardPage):
         self.estimate_label.setText(
             f"<b>{frames_text(est.frames)}</b> ({est.hold_frames:,} in static holds, {est.interp_frames:,} "
             f"interpolation) in {est.steps:,} step{'' if est.steps == 1 else 's'}<br>"
-            f"<b>about {format_duration(est.seconds)}</b> on the head (settle per step + frames at {fps:g} fps "
+            f"<b>about {format_duration(est.seconds)}</b> on the head (settle per step + frames at {fps:.1f} fps "
             "+ the safety stage's ramps between poses)"
             + (" — the simulator's clock is virtual, so it takes less wall time" if head.name == "simulated" else "")
-            + f"<br><b>about {size}</b> on disk ({format_bytes(est.frame_bytes)} per frame) for {head.name}")
+            + f"<br><b>about {size}</b> on disk ({format_bytes(est.frame_bytes)} per frame) for {head.name}"
+            + self._too_few_note())
+
+    def _too_few_note(self) -> str:
+        """A warning (not a refusal: a short recording may be resumed or added to) when the random
+        poses are fewer than training needs."""
+        n = int(self.values()["random_frames"])
+        if n >= MIN_HOLDS:
+            return ""
+        return (f"<br><span style='color:#b35900'>{n} random pose{'' if n == 1 else 's'}: training needs at "
+                f"least {MIN_HOLDS} (each with a face found); record more, or resume this dataset later to add "
+                "to it</span>")
 
     def isComplete(self) -> bool:  # noqa: N802
         return self.current is not None

@@ -15,7 +15,7 @@ from PySide6.QtWidgets import QHBoxLayout, QLabel, QProgressBar, QPushButton, QV
 
 from faceapp.gui.camera_view import CameraView
 from faceapp.gui.messages import error_text
-from faceapp.gui.record_host import WizardHost
+from faceapp.gui.record_host import WizardHost, complete_changed
 from faceapp.gui.record_output import recording_status
 from faceapp.gui.record_rig import LatestSource, format_bytes, pick_extractor, record_job
 from faceapp.gui.worker import Worker
@@ -25,6 +25,17 @@ from faceapp.util.progress import format_duration, frames_text
 
 
 PREVIEW_MS = 50
+
+
+def readback_text(warnings: list[str]) -> str:
+    """What the operator must know when the head did not reach its commands at some steps: the
+    recorded actuator values of those steps are the commands, not where the head was (found in the
+    walk of 2026-12-25: jaw_down missed at 46 of 180 steps with a settle time below the head's,
+    and only dataset.json said so)."""
+    n = len(warnings)
+    return (f"{n} step{'' if n == 1 else 's'} where the head did not reach its command (read back from the "
+            f"head; a longer settle time helps): {warnings[0]}" + (f" (and {n - 1} more, listed in "
+                                                                    "dataset.json)" if n > 1 else ""))
 
 
 class RunPage(QWizardPage):
@@ -90,7 +101,7 @@ class RunPage(QWizardPage):
         changes, so disabling the button itself would not last; it keeps Back disabled on the page
         after a *commit page*, which the output page is while the recording runs."""
         self.w.output_page.setCommitPage(on)
-        self.completeChanged.emit()
+        complete_changed(self)
 
     def start(self, resume: bool) -> None:
         """Start the recording, unless one runs already (one job at a time: it holds the folder)."""
@@ -185,6 +196,9 @@ class RunPage(QWizardPage):
         else:
             self.eta.setText(f"aborted: {frames_text(res.rows_this_run)} recorded in this session; the dataset "
                              f"keeps {res.rows:,} of {frames_text(res.total)}; the head is at neutral")
+        if res.warnings:
+            self.info.setText(readback_text(res.warnings))
+            self.info.setStyleSheet("color: #b35900;")
 
     def _aborted(self) -> None:
         # record_job returns normally after a stop; the worker reports that as aborted

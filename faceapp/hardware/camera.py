@@ -117,3 +117,6 @@ class FrameSourceKind:
     """Frames arrive on a sender's clock (a phone streaming over the network), so a session that reads
     them runs on real time even with the simulated head; files and simulated people can be replayed on
     a virtual clock."""
+    standalone: bool = False
+    """It opens and runs without the head or its transport (a simulated person of its own), so it can
+    run in a process of its own (:mod:`faceapp.hardware.source_process`)."""

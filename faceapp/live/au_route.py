@@ -26,6 +26,12 @@ person's landmarks and their neutral face.  The AU route needs neither:
 - ``au`` with a source that gives neither AUs nor blendshapes, or ``geometric`` with a blendshape
   source, is refused before the first frame.
 
+A blendshape source's values come filtered by its tracker (ARKit smooths them on the phone), so
+:attr:`AuRoute.prefiltered` is true for it and the loop's default smoothing (``auto``,
+:mod:`faceapp.live.smoothing`) adds none; a source may say otherwise with a ``prefiltered``
+attribute.  AUs (OpenFace's, FACSvatar's ``au_r``, the extractor's) are estimated frame by frame
+and keep the one-euro filter.
+
 For the summary's ``descriptor_r`` a blendshape source's face is described by weighted sums of its
 shapes (the ``[descriptors]`` tables of ``au_map.toml``: JawOpen, smile/stretch, brow, blink) and
 correlated with the robot's landmark descriptors (:mod:`faceapp.features.descriptors`).
@@ -203,11 +209,13 @@ class AuRange:
 class AuRoute:
     """One session's AU route: observation -> robot-equivalent AUs -> actuator values.
 
-    ``signal`` is ``"blendshapes"`` (mapped through ``au_map``) or ``"aus"`` (taken as they are)."""
+    ``signal`` is ``"blendshapes"`` (mapped through ``au_map``) or ``"aus"`` (taken as they are).
+    ``prefiltered``: the source's values are filtered already (default: true for blendshapes, see
+    the module docstring)."""
 
     name = "au"
 
-    def __init__(self, model: Any, signal: str, au_map: AuMap | None = None):
+    def __init__(self, model: Any, signal: str, au_map: AuMap | None = None, prefiltered: bool | None = None):
         route = model.au_route
         if route is None:
             raise UserError("this model file has no AU route (it was trained before faceapp had one); "
@@ -216,6 +224,7 @@ class AuRoute:
             raise ValueError(f"unknown AU route signal {signal!r}")
         self.model = model
         self.signal = signal
+        self.prefiltered = (signal == "blendshapes") if prefiltered is None else bool(prefiltered)
         self.au_map = au_map or load_au_map()
         self.aus = list(route["aus"])
         self._cols = [AU_NAMES.index(a) for a in self.aus]
@@ -262,7 +271,7 @@ class AuRoute:
 
     def state(self) -> dict[str, Any]:
         route = self.model.au_route or {}
-        return {"signal": self.signal, "aus": self.aus, "table": self.au_map.source,
+        return {"signal": self.signal, "prefiltered": self.prefiltered, "aus": self.aus, "table": self.au_map.source,
                 "regressor": route.get("regressor"), "regressor_test_mean_rmse": route.get("test_mean_rmse"),
                 "ranges": self.range.state(self.aus)}
 
@@ -316,4 +325,7 @@ def choose_route(requested: str, model: Any, source: Any, model_groups: tuple[st
 def make_route(requested: str, model: Any, source: Any, model_groups: tuple[str, ...] = ()) -> AuRoute | None:
     """The session's :class:`AuRoute`, or None for the geometric route."""
     route, signal = choose_route(requested, model, source, model_groups)
-    return AuRoute(model, signal) if route == "au" else None
+    if route != "au":
+        return None
+    said = getattr(source, "prefiltered", None)
+    return AuRoute(model, signal, prefiltered=None if said is None else bool(said))

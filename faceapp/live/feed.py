@@ -15,6 +15,16 @@ clock the loop was when it asked for its newest frame.  On a virtual clock (wher
 time, so a measuring run handles every frame) nothing is skipped unless ``keep_pace=True``.
 A source counts as live when it does not know its length (``frame_count is None``).
 
+A live feed may also **prepare** each frame one ahead of the loop (``prepare=``, e.g. the
+extraction): a second thread takes the newest frame as soon as the loop has taken the previous
+one, calls ``prepare`` on it and hands both on (``frame.meta[PREPARED]``).  While the loop aligns,
+predicts and sends frame N, frame N+1 is being extracted, so the loop's rate is set by the slower
+of the two stages, not by their sum (issue 24: an extractor in its own process waits without the
+GIL, so the two overlap on two cores).  Exactly one frame is prepared ahead: none is prepared and
+then thrown away (that would cost a busy machine the CPU the loop lacks), and a frame waits at
+most one loop step between its preparation and its use.  An exception in ``prepare`` is raised
+by :meth:`Feed.next`, on the loop's thread, as if the loop had called it.
+
 Frame times are not trusted (an OpenFace CSV may hold ``nan``, ``inf``, ``1e12``, constant or
 backwards timestamps): :class:`FrameTimes` makes every frame time finite and strictly increasing,
 with no gap beyond :data:`MAX_GAP`, and the feed applies it to every frame (a source that repairs
@@ -25,8 +35,9 @@ Ctrl-C or SIGTERM ends a session whatever the frames' times say.
 from __future__ import annotations
 
 import math
+import queue
 import threading
-from typing import Any
+from typing import Any, Callable
 
 from faceapp.hardware.camera import Frame, FrameSource
 from faceapp.util.clock import Clock
@@ -44,6 +55,15 @@ DEFAULT_FPS = 30.0
 """Frame rate assumed when a source's own rate is unknown or implausible."""
 WAIT_SLICE = 0.1
 """Longest single sleep of the feed, seconds; ``stop`` is checked between slices."""
+PREPARED = "prepared"
+"""The key of ``frame.meta`` under which a preparing feed hands on what ``prepare`` returned."""
+
+
+class _Failed:
+    """What ``prepare`` raised, handed to the loop's thread to raise there."""
+
+    def __init__(self, exc: BaseException):
+        self.exc = exc
 
 
 class FrameTimes:
@@ -81,7 +101,8 @@ class Feed:
     failed: then :attr:`error` says why)."""
 
     def __init__(self, source: FrameSource, clock: Clock, threaded: bool | None = None,
-                 stop: threading.Event | None = None, keep_pace: bool | None = None):
+                 stop: threading.Event | None = None, keep_pace: bool | None = None,
+                 prepare: Callable[[Frame], Any] | None = None):
         self.source = source
         self.clock = clock
         self.stop = stop or threading.Event()     # the session's stop (Ctrl-C): every wait checks it
@@ -102,6 +123,11 @@ class Feed:
         """Seconds the newest frame asked for was late on the clock when read (0: on time)."""
         self.behind_max = 0.0
         self._done = False
+        self.prepare = prepare if self.threaded else None
+        """Called on each frame one ahead of the loop, live feeds only (see the module docstring)."""
+        self._ready: queue.Queue[Any] = queue.Queue()
+        self._ahead = threading.Semaphore(1)       # frames the preparer may take before the loop takes one
+        self._preparer: threading.Thread | None = None
 
     @property
     def dropped(self) -> int:
@@ -113,11 +139,16 @@ class Feed:
         if self.threaded and self._thread is None:
             self._thread = threading.Thread(target=self._reader, name="mirror-feed", daemon=True)
             self._thread.start()
+            if self.prepare is not None:
+                self._preparer = threading.Thread(target=self._prepare_ahead, name="mirror-prepare", daemon=True)
+                self._preparer.start()
         return self
 
     def next(self, timeout: float = 5.0) -> Frame | None:
         if self._done:
             return None
+        if self._preparer is not None:
+            return self._next_prepared()
         if self.threaded:
             while not (self._stop.is_set() or self.stop.is_set()):
                 item = self._latest.get(timeout=min(timeout, WAIT_SLICE))
@@ -150,6 +181,43 @@ class Feed:
             if not (self.keep_pace and late > self.times.period) or self.stop.is_set():
                 return frame
             self.skipped += 1
+
+    def _next_prepared(self) -> Frame | None:
+        while not (self._stop.is_set() or self.stop.is_set()):
+            try:
+                item = self._ready.get(timeout=WAIT_SLICE)
+            except queue.Empty:
+                continue
+            self._ahead.release()              # the preparer may take the next frame now
+            if isinstance(item, _Failed):
+                self._done = True
+                raise item.exc
+            if item is _END:
+                break
+            return item
+        self._done = True
+        return None
+
+    def _prepare_ahead(self) -> None:
+        """The preparing thread: the newest frame once the loop took the last, prepared."""
+        stopped = lambda: self._stop.is_set() or self.stop.is_set()  # noqa: E731
+        while not stopped():
+            if not self._ahead.acquire(timeout=WAIT_SLICE):
+                continue
+            item = None
+            while item is None and not stopped() and not self._latest.closed:
+                item = self._latest.get(timeout=WAIT_SLICE)
+            if item is None or item is _END:
+                self._ready.put(_END)
+                return
+            frame = self._retime(item)
+            try:
+                done = self.prepare(frame)
+            except BaseException as exc:  # noqa: BLE001 - raised on the loop's thread
+                self._ready.put(_Failed(exc))
+                return
+            frame.meta = {**(frame.meta or {}), PREPARED: done}
+            self._ready.put(frame)
 
     def _retime(self, frame: Frame) -> Frame:
         frame.t, why = self.times.fix(frame.t)
@@ -200,3 +268,5 @@ class Feed:
         self._latest.close()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        if self._preparer is not None:             # before the caller closes what it prepares with
+            self._preparer.join(timeout=5.0)

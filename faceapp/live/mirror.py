@@ -57,7 +57,7 @@ from faceapp.hardware.transport import Transport
 from faceapp.learn.modelfile import Model
 from faceapp.live.alignment import Alignment, Context, NeutralFace, face_problem
 from faceapp.live.au_route import AuRoute, make_route
-from faceapp.live.feed import Feed
+from faceapp.live.feed import PREPARED, Feed
 from faceapp.live.mirror_files import STAGES, MirrorFiles
 from faceapp.live.mirror_settings import MirrorSettings
 from faceapp.live.neck import NeckLink, neck_links, neck_values
@@ -128,7 +128,10 @@ class MirrorLoop:
         self.stop = stop or threading.Event()
         self.files = files
         self.robot_view = robot_view
-        self.feed = feed or Feed(source, self.clock, stop=self.stop)
+        # an extractor in its own process works on the next frame while this thread handles the
+        # last one (see Feed's "prepare"); one in this process would only contend for the GIL
+        ahead = self._extract_timed if getattr(extractor, "runs_apart", False) else None
+        self.feed = feed or Feed(source, self.clock, stop=self.stop, prepare=ahead)
         missing = [a for a in model.actuators if a not in head.names]
         if missing:
             raise UserError(f"head {head.name!r} has no actuator(s) {', '.join(missing)} that the model drives")
@@ -145,7 +148,7 @@ class MirrorLoop:
             raise UserError("--neck needs the geometric route (the neck follows the head pose against the "
                             "calibrated neutral face); use --route geometric, or mirror without --neck")
         self.smoother = make_smoother(settings.smoothing, settings.ema_tau, settings.min_cutoff, settings.beta,
-                                      settings.d_cutoff)
+                                      settings.d_cutoff, prefiltered=self.route is not None and self.route.prefiltered)
         self.robot_neutral = robot_neutral(model)
         self.human_neutral = human_neutral
         self.needs_calibration = (self.route is None and (self.alignment.needs_human or bool(self.neck))
@@ -234,6 +237,12 @@ class MirrorLoop:
             raise UserError("this source gives images but no extractor was chosen")
         return self.extractor.extract(frame)
 
+    def _extract_timed(self, frame: Any) -> tuple[Observation, float]:
+        """The frame's face and the milliseconds it took."""
+        t0 = time.perf_counter()
+        obs = self._extract(frame)
+        return obs, (time.perf_counter() - t0) * 1000.0
+
     def _predict(self, x: np.ndarray, obs: Observation) -> np.ndarray:
         y = self.model.predict(x) if self.route is None else self.route.predict(x)
         y = np.clip(y, self._lo, self._hi)
@@ -308,11 +317,9 @@ class MirrorLoop:
     def _process(self, frame: Any) -> MirrorRow:
         times: dict[str, float | None] = {s: None for s in STAGES}
         t_all = time.perf_counter()
-        t0 = time.perf_counter()
-        obs = self._extract(frame)
-        times["extract"] = (time.perf_counter() - t0) * 1000.0
-        now = float(frame.t)
         meta = getattr(frame, "meta", None) or {}
+        obs, times["extract"] = meta[PREPARED] if PREPARED in meta else self._extract_timed(frame)
+        now = float(frame.t)
         truth = meta.get("truth_values")
         face = bool(obs.success) and self._usable(obs)
         if obs.success and not face:

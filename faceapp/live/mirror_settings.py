@@ -21,8 +21,10 @@ ROUTE = Param("route", str, "auto", choices=ROUTES,
               help="geometric: landmark features aligned to the robot's face; au: action units (from "
                    "blendshapes or the source's AUs) aligned per AU to the robot's ranges, no landmarks and no "
                    "calibration; auto: au for blendshape or AU-only sources, else geometric (see faceapp.live.au_route)")
-SMOOTHING = Param("smoothing", str, "one-euro", choices=SMOOTHERS,
-                  help="smoothing of the commands: none, ema or one-euro (Casiez et al. 2012)")
+SMOOTHING = Param("smoothing", str, "auto", choices=SMOOTHERS,
+                  help="smoothing of the commands: none, ema or one-euro (Casiez et al. 2012); auto: none for a "
+                       "blendshape source (its tracker filtered it already), else one-euro "
+                       "(see faceapp.live.smoothing)")
 NECK = Param("neck", bool, False,
              help="drive the neck actuators from the human's head pose (gains from the head file's [head.neck])")
 FRAMES = Param("frames", int, 0, vmin=0, label="frames",

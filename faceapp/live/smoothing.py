@@ -1,4 +1,4 @@
-"""Smoothing of the mirror's commands: ``none``, ``ema`` and ``one-euro``.
+"""Smoothing of the mirror's commands: ``auto``, ``none``, ``ema`` and ``one-euro``.
 
 Each filter takes one actuator vector per frame with the frame's time (seconds on the loop's clock),
 so the same filter behaves alike at 15 and at 60 fps, and :meth:`Smoother.reset` forgets the past
@@ -11,6 +11,15 @@ is taken as it is.
 
 ``ema``
     exponential moving average with time constant ``tau``: ``alpha = 1 - exp(-dt / tau)``.
+``auto`` (the default)
+    ``none`` for a source whose values its own tracker has filtered already (a blendshape source:
+    :attr:`faceapp.live.au_route.AuRoute.prefiltered`), ``one-euro`` for everything else.  ARKit
+    smooths its blendshapes on the phone: in ``livelinkface_rom_4.csv`` the median frame-to-frame
+    second difference is 0.0004-0.001 of a shape's 5-95 % range (JawOpen, BrowInnerUp,
+    EyeBlinkLeft), against 0.004-0.03 for the AUs of the OpenFace file (AU45, AU25, AU26), which are
+    estimated frame by frame.  A second low-pass on top only adds lag, which the robot's own
+    response (the slew limit and its servos) already has plenty of: on that file the one-euro
+    filter cost the mouth 0.016-0.017 of its correlation (docs/MIRROR.md, the ARKit paragraph).
 ``one-euro``
     the 1-euro filter (Casiez, Roussel & Vogel, "1 Euro Filter: A Simple Speed-based Low-pass Filter
     for Noisy Input in Interactive Systems", CHI 2012): an EMA whose cutoff frequency rises with the
@@ -119,11 +128,24 @@ class OneEuro(Smoother):
         return self._x.copy()
 
 
-SMOOTHERS = ("none", "ema", "one-euro")
+SMOOTHERS = ("auto", "none", "ema", "one-euro")
+
+
+def resolve_smoothing(name: str, prefiltered: bool = False) -> str:
+    """The smoothing ``auto`` stands for (see the module docstring); any other name as it is."""
+    if name == "auto":
+        return "none" if prefiltered else "one-euro"
+    return name
 
 
 def make_smoother(name: str, ema_tau: float = 0.1, min_cutoff: float = 1.5, beta: float = 0.01,
-                  d_cutoff: float = 1.0) -> Smoother:
+                  d_cutoff: float = 1.0, prefiltered: bool = False) -> Smoother:
+    """The smoother called ``name``; ``prefiltered`` says the source's values are filtered already
+    (what ``auto`` goes by).  ``auto``'s smoother is named ``auto: <what it chose>``."""
+    if name == "auto":
+        smoother = make_smoother(resolve_smoothing(name, prefiltered), ema_tau, min_cutoff, beta, d_cutoff)
+        smoother.name = f"auto: {smoother.name}"
+        return smoother
     if name == "none":
         return Smoother()
     if name == "ema":

@@ -38,6 +38,7 @@ from faceapp.hardware.head import Head, is_int
 from faceapp.hardware.transport import Transport
 from faceapp.util.params import Param
 
+from .cadence import next_due
 from .deform import shared_deformer
 from .params import CAMERA
 from .render import Renderer, geometry_only
@@ -150,7 +151,7 @@ class SimCamera(FrameSource):
         frame = Frame(image=image, t=t, index=self._index, truth=truth,
                       meta={"camera": "sim", "seed": self.world.seed})
         self._index += 1
-        self._next_due = now + self.period
+        self._next_due = next_due(self._next_due, now, self.period)
         if self.clock.virtual:
             self.clock.sleep(self.period)
         return frame

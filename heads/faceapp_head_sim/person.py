@@ -61,6 +61,7 @@ from faceapp.util.clock import VirtualClock
 from faceapp.util.errors import UserError
 from faceapp.util.params import Param, by_name
 
+from .cadence import next_due
 from .camera import FPS
 from .deform import shared_deformer
 from .params import CAMERA, CH, CHANNELS
@@ -439,7 +440,7 @@ class SimPerson(FrameSource):
                       meta={"camera": "sim-person", "identity": self.identity, "truth_values": truth_values,
                             "sweep_deg": sweep})
         self._index += 1
-        self._next_due = now + self.period
+        self._next_due = next_due(self._next_due, now, self.period)
         if self.clock.virtual:
             self.clock.sleep(self.period)
         return frame
@@ -485,4 +486,5 @@ KIND = FrameSourceKind(
     accepts=accepts,
     open=open_person,
     live=True,
+    standalone=True,
 )
