@@ -152,7 +152,11 @@ def test_page_mirrors_the_person_and_stops_at_neutral(qtbot, model_file, monkeyp
     assert "back at neutral" in page.status.text()
     np.testing.assert_allclose(page.bars.values, head.neutral)     # the bars show where the head went
     assert page.start_button.isEnabled() and not page.stop_button.isEnabled()
-    qtbot.waitUntil(lambda: page.robot is None or not page.robot.running, timeout=5000)
+    # the robot view follows the head settling at neutral, then lets its renderer go (found in the
+    # walk of 2026-12-25: one picture 600 ms after the end showed the head half way to neutral)
+    shown = page.robot_view.frames_shown
+    qtbot.waitUntil(lambda: page.robot is None or not page.robot.running, timeout=10000)
+    assert page.robot_view.frames_shown >= shown + 10, (shown, page.robot_view.frames_shown)
 
 
 def test_bad_model_and_missing_video_are_messages(qtbot, model_file, tmp_path):

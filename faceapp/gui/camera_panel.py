@@ -351,12 +351,15 @@ class CameraPanel(QWidget):
         shows no old picture under the new label."""
         if not hasattr(self, "view"):
             return                              # still building the panel
-        if self.worker.running:
+        label = self.source.currentText().lower()
+        if self.worker.running and self.choice().spec():
             self.start()
-        else:
-            self.view.reset()
-            label = self.source.currentText().lower()
-            self.view.set_message(f"{label}: press Start")
+            return
+        # a file or folder not named yet is no error: the operator is about to name it
+        self.worker.stop()
+        self.view.reset()
+        self.view.set_message(f"{label}: press Start" if self.choice().spec() else
+                              f"{label}: type its path or Browse…, then Start")
 
     def _extractor_changed(self, text: str) -> None:
         if self.worker.running:

@@ -2,10 +2,8 @@
 
 A thin view over :mod:`faceapp.live.mirror_job` (what ``faceapp mirror`` runs):
 
-- choose a model file and a human source (a webcam index, a video, an image folder, an OpenFace
-  CSV, ``sim-person[:identity=1]``), the head (default: the model's own) and, optionally, a folder
-  to record the session into (``mirror.csv``, a pose stream ``faceapp play`` replays, and the rest
-  of ``faceapp mirror --out``);
+- choose a model file, a human source (webcam, video, image folder, OpenFace CSV, sim-person, a
+  network sender), the head (default: the model's own) and a folder to record the session into;
 - the loop's settings (alignment, smoothing, neck, calibration...) are a form made from
   :data:`~faceapp.live.mirror_settings.MIRROR_PARAMS`, the declarations the command line uses;
 - *Start* runs the session on a worker (:mod:`faceapp.gui.mirror_run`, on the real clock); the
@@ -52,6 +50,8 @@ NUMBERS_S = 0.1
 text is the dearest thing to redraw."""
 ROBOT_CAMERA = "sim:noise=0,flicker=0,fps=15"
 """How the robot view films the simulated head (no sensor noise: it shows the face, not a camera)."""
+SETTLE_VIEW_S = 3.0
+"""Seconds the robot view stays live after a session: the head is seen settling (its ease: 1.6 s)."""
 STATE_TEXT = {"mirroring": "mirroring", "holding": "face lost: holding the last command",
               "neutral": "no face: the head is at neutral"}
 
@@ -331,15 +331,18 @@ class MirrorPage(QWidget):
                 # the loop's last command was neutral: the bars say so, not the last mirrored frame
                 self.bars.show_command(np.asarray(self.bars.head.neutral, dtype=float))
         if self.robot is not None:   # show the head settling at neutral, then let the renderer go
-            robot = self.robot
-            QTimer.singleShot(600, self, lambda: self._release_robot(robot))
+            robot, until = self.robot, time.monotonic() + SETTLE_VIEW_S
+            QTimer.singleShot(0, self, lambda: self._release_robot(robot, until))
         self._update_buttons()
         self.session_finished.emit(summary)
 
-    def _release_robot(self, robot: CameraWorker) -> None:
+    def _release_robot(self, robot: CameraWorker, until: float) -> None:
         if robot is self.robot and not self.running:
             self.robot_view.show_latest(robot.latest())
-            robot.stop()
+            if time.monotonic() < until:
+                QTimer.singleShot(50, self, lambda: self._release_robot(robot, until))
+            else:
+                robot.stop()
 
     def _update_buttons(self) -> None:
         running = self.running
