@@ -275,15 +275,3 @@ def test_screenshot_gives_up_with_a_clear_error(tmp_path):
     assert "no camera frame with landmarks was shown within 0.05 s" in r.stderr
     assert not out.exists()
 
-
-def test_choosing_a_video_file_before_naming_one_is_not_an_error(qtbot):
-    """Found in the walk of 2026-12-25: switching the running camera to "Video file" said "pick a
-    video file or an image folder first" in red before the operator could type anything."""
-    w = sim_window(qtbot)
-    errors = len(w.messages.texts("error"))
-    w.camera.source.setCurrentIndex(w.camera.source.findData("video"))
-    qtbot.waitUntil(lambda: not w.camera.worker.running, timeout=5000)
-    assert len(w.messages.texts("error")) == errors
-    assert "Browse" in w.camera.view.placeholder.toPlainText()
-    w.camera.start()                                      # Start with no path named: that is told
-    assert any("pick a video file" in m for m in w.messages.texts("error"))

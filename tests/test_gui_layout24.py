@@ -140,8 +140,13 @@ def test_a_camera_kind_without_a_path_stops_the_old_camera(qtbot):
     w = shown_at(qtbot)
     w.camera.start()                                        # the simulated camera
     qtbot.waitUntil(lambda: w.camera.worker.running, timeout=5000)
+    errors = len(w.messages.texts("error"))
     w.camera.source.setCurrentIndex(w.camera.source.findData("video"))
     assert not w.camera.worker.running                      # not the sim picture under "Video file"
+    # and no error yet (walk of 2026-12-25: it was said in red before anything could be typed): a hint
+    assert len(w.messages.texts("error")) == errors
+    assert "Browse" in w.camera.view.placeholder.toPlainText()
+    w.camera.start()                                        # Start with no path named: that is told
     assert "pick a video file" in w.messages.texts("error")[-1]
 
 
