@@ -107,7 +107,7 @@ def test_page_mirrors_the_person_and_stops_at_neutral(qtbot, model_file, monkeyp
     opening = gaps_while(qtbot, lambda: page.live.snapshot().rows > 0 and page.robot_view.frames_shown > 0, 20000)
     gaps = gaps_while(qtbot, mirrored_a_while, 20000)
     print(f"mirror: opening {len(opening)} gaps, max {max(opening, default=0) * 1000:.0f} ms; "
-          f"running {len(gaps)} gaps, max {max(gaps) * 1000:.0f} ms (not asserted)")
+          f"running {len(gaps)} gaps, max {max(gaps, default=0) * 1000:.0f} ms (not asserted)")
     gui = threading.main_thread()
     assert threading.current_thread() is gui                   # the test (and the page) run on the GUI thread
     stages = ("open", "read", "extract", "predict", "send", "robot open", "robot render")

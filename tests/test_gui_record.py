@@ -147,15 +147,45 @@ def _busy_job(seconds: float, *, on_progress, stop):
     return n
 
 
+def _busy_until(ticked: threading.Event, cap: float, *, on_progress, stop):
+    """:func:`_busy_job` that goes on until the GUI thread has ticked enough (or ``cap`` seconds)."""
+    end = time.perf_counter() + cap
+    n = 0
+    while not ticked.is_set() and time.perf_counter() < end and not stop.is_set():
+        sum(i * i for i in range(20000))
+        n += 1
+        on_progress(n, 0)
+    return n
+
+
 def test_worker_keeps_event_loop_free_and_cancels(qtbot):
-    w = Worker(_busy_job, 1.5)
+    # The job works until the GUI thread's 10 ms timer has fired 20 times, so the event loop must
+    # run while the job is busy; no wall-clock bound (a stalled machine once gave the 1.5 s job no
+    # tick at all, and the old "no gap over 0.25 s" check failed on an empty list)
+    ticked, ticks = threading.Event(), []
+
+    def tick() -> None:
+        ticks.append(w.is_running)
+        if sum(ticks) >= 20:
+            ticked.set()
+
+    w = Worker(_busy_until, ticked, 60.0)
     yielded = []
     w.yielded.connect(yielded.append)
+    timer = QTimer()
+    timer.setInterval(10)
+    timer.timeout.connect(tick)
+    t0 = time.perf_counter()
     w.start()
-    gaps = gaps_while(qtbot, lambda: not w.is_running and bool(w.outcome), 10000)
+    timer.start()
+    try:
+        qtbot.waitUntil(lambda: not w.is_running and bool(w.outcome), timeout=70000)
+    finally:
+        timer.stop()
+    elapsed = time.perf_counter() - t0
     assert w.outcome == "returned" and yielded
-    assert len(yielded) <= 1.5 * 20 + 5          # progress is throttled to ~20 Hz
-    assert max(gaps) < 0.25, f"event loop blocked for {max(gaps) * 1000:.0f} ms"
+    assert ticked.is_set(), f"the GUI thread ticked {sum(ticks)} times while the job ran"
+    assert len(yielded) <= elapsed * 20 + 5        # progress is throttled to ~20 Hz
     w2 = Worker(_busy_job, 30.0)
     with qtbot.waitSignal(w2.aborted, timeout=5000):
         w2.start()
