@@ -33,7 +33,8 @@ from faceapp.gui.camera_view import CameraView
 from faceapp.gui.camera_worker import CameraRequest, CameraWorker
 from faceapp.gui.messages import error_text
 from faceapp.gui.mirror_form import MirrorForm
-from faceapp.gui.mirror_run import LiveState, MirrorRequest, alignment_text, mirror_job, model_head, summary_text
+from faceapp.gui.mirror_run import (LiveState, MirrorRequest, alignment_text, counts_packets, mirror_job,
+                                    model_head, summary_text)
 from faceapp.gui.mirror_screenshot import prepare
 from faceapp.gui.mirror_views import BARS_LEGEND, BARS_TIP, ActuatorBars, LatencyPanel, PacketPanel
 from faceapp.gui.worker import Worker
@@ -246,7 +247,7 @@ class MirrorPage(QWidget):
             return
         loop = session.loop
         self.human.opened(loop.feed.source)
-        self.packets.setVisible(callable(getattr(loop.feed.source, "counters", None)))
+        self.packets.setVisible(counts_packets(loop.feed.source))
         learned = list(loop.model.actuators) + [n.actuator for n in loop.neck]
         self.bars.set_head(loop.head, learned)
         d = session.describe

@@ -50,10 +50,10 @@ picture: the view then shows the landmarks alone."""
 LATENCY_WINDOW = 60
 """Rows the live latency medians are taken over (about 2 s at 30 fps)."""
 PROCESS_EXTRACTORS: tuple[str, ...] = ("dlib68",)
-PROCESS_SOURCES: tuple[str, ...] = ("sim-person",)
-"""Human sources the page opens in a process of their own (standalone kinds that render)."""
 """Extractor kinds the page runs in a process of their own (see the module docstring); the others
 (``sim`` reads the ground truth, ``openface`` runs its own binary) cost this process little."""
+PROCESS_SOURCES: tuple[str, ...] = ("sim-person",)
+"""Human sources the page opens in a process of their own (standalone kinds that render)."""
 
 
 @dataclass(frozen=True)
@@ -152,12 +152,17 @@ class LiveState:
                             None if s.packets is None else dict(s.packets), s.silent)
 
 
+def counts_packets(source: Any) -> bool:
+    """Whether ``source`` counts the packets it receives (a network sender's source)."""
+    return callable(getattr(source, "counters", None))
+
+
 def packet_counters(source: Any) -> tuple[dict[str, int] | None, float | None]:
     """A network source's packet counters and seconds since its last frame (``(None, None)`` for a
     source that counts no packets); taken on the loop's thread, beside the feed's counters."""
-    counters = getattr(source, "counters", None)
-    if not callable(counters):
+    if not counts_packets(source):
         return None, None
+    counters = source.counters
     silent = getattr(source, "silent_for", None)
     return dict(counters()), silent() if callable(silent) else None
 

@@ -27,14 +27,21 @@ CONTOURS: tuple[tuple[str, tuple[int, ...], bool], ...] = (
 NOSE_TIP = lm.NOSE_TIP
 
 
+SEQUENCES: tuple[list[int], ...] = tuple(list(idx) + ([idx[0]] if closed else []) for _, idx, closed in CONTOURS)
+"""The landmark indices each contour is drawn through (a closed one back to its first point)."""
+
+
+def contour_lines(landmarks: np.ndarray) -> list[np.ndarray]:
+    """The (k, 2) points of each contour."""
+    pts = np.asarray(landmarks, dtype=float)
+    return [pts[seq] for seq in SEQUENCES]
+
+
 def contour_polyline(landmarks: np.ndarray) -> np.ndarray:
     """(M, 2) points of every contour in turn, separated by NaN rows."""
-    pts = np.asarray(landmarks, dtype=float)
     pieces = []
-    for _, idx, closed in CONTOURS:
-        seq = list(idx) + ([idx[0]] if closed else [])
-        pieces.append(pts[seq])
-        pieces.append(np.full((1, 2), np.nan))
+    for line in contour_lines(landmarks):
+        pieces += [line, np.full((1, 2), np.nan)]
     return np.concatenate(pieces[:-1])
 
 

@@ -17,7 +17,7 @@ from PySide6.QtGui import QColor, QPainter, QPen, QPixmap
 from PySide6.QtWidgets import QGraphicsItem
 
 from faceapp.data.observation import Observation
-from faceapp.gui.overlay_geometry import CONTOURS, NOSE_TIP, box_polyline, pose_axes
+from faceapp.gui.overlay_geometry import NOSE_TIP, box_polyline, contour_lines, pose_axes
 
 OVERLAYS = ("landmarks", "contours", "box", "pose")
 CONTOUR_COLOR = (0, 230, 255, 190)
@@ -29,7 +29,6 @@ DOT_PX = 5.0
 CONTOUR_PX = 1.0
 """Contour width in screen pixels: a 1-pixel cosmetic pen takes the raster engine's fast line
 path (0.16 ms for the nine contours of a frame, against 0.70 ms at 1.5 px)."""
-_SEQUENCES = tuple(list(idx) + ([idx[0]] if closed else []) for _, idx, closed in CONTOURS)
 
 
 def _pen(color: tuple[int, ...], width: float) -> QPen:
@@ -105,7 +104,7 @@ class FaceOverlay(QGraphicsItem):
 
     def contour_lines(self) -> list[np.ndarray]:
         """The contour polylines drawn now (empty when not shown)."""
-        return [self.landmarks[s] for s in _SEQUENCES] if self.shows("contours") else []
+        return contour_lines(self.landmarks) if self.shows("contours") else []
 
     # -- QGraphicsItem ----------------------------------------------------------------------------
     def boundingRect(self) -> QRectF:

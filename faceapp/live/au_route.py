@@ -327,5 +327,4 @@ def make_route(requested: str, model: Any, source: Any, model_groups: tuple[str,
     route, signal = choose_route(requested, model, source, model_groups)
     if route != "au":
         return None
-    said = getattr(source, "prefiltered", None)
-    return AuRoute(model, signal, prefiltered=None if said is None else bool(said))
+    return AuRoute(model, signal, prefiltered=getattr(source, "prefiltered", None))
