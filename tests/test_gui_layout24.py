@@ -146,6 +146,8 @@ def test_a_camera_kind_without_a_path_stops_the_old_camera(qtbot):
     # and no error yet (walk of 2026-12-25: it was said in red before anything could be typed): a hint
     assert len(w.messages.texts("error")) == errors
     assert "Browse" in w.camera.view.placeholder.toPlainText()
+    qtbot.wait(100)                                         # the display timer runs: the old picture stays away
+    assert not w.camera.view.image.isVisible() and w.camera.view.placeholder.isVisible()
     w.camera.start()                                        # Start with no path named: that is told
     assert "pick a video file" in w.messages.texts("error")[-1]
 

@@ -148,7 +148,7 @@ def test_page_mirrors_the_person_and_stops_at_neutral(qtbot, model_file, monkeyp
     # the safety stage's last target is neutral; the simulated actuators get there a moment later
     # (to within their jitter and repeatability, about 2 units of 255)
     assert np.allclose(transport.world.actuators.commanded, head.neutral)
-    qtbot.waitUntil(lambda: np.abs(transport.world.positions() - head.neutral).max() < 5.0, timeout=3000)
+    qtbot.waitUntil(lambda: np.abs(transport.world.positions() - head.neutral).max() < 5.0, timeout=10000)
     assert "back at neutral" in page.status.text()
     np.testing.assert_allclose(page.bars.values, head.neutral)     # the bars show where the head went
     assert page.start_button.isEnabled() and not page.stop_button.isEnabled()

@@ -357,7 +357,7 @@ class CameraPanel(QWidget):
             return
         # a file or folder not named yet is no error: the operator is about to name it
         self.worker.stop()
-        self.view.reset()
+        self.view.reset(seen=self.worker.latest())
         self.view.set_message(f"{label}: press Start" if self.choice().spec() else
                               f"{label}: type its path or Browse…, then Start")
 

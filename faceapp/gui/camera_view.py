@@ -99,13 +99,14 @@ class CameraView(pg.GraphicsLayoutWidget):
             self.landmark_frames_shown += 1
         return True
 
-    def reset(self) -> None:
+    def reset(self, seen: Shown | None = None) -> None:
         """Forget the last frame (a new camera is opening).  Not named ``clear``: the
-        GraphicsLayoutWidget forwards ``clear`` to its layout, which would remove the view."""
+        GraphicsLayoutWidget forwards ``clear`` to its layout, which would remove the view.
+        ``seen``: what the old camera's worker holds, so that it is not drawn afterwards."""
         self.image.setVisible(False)
         self._image_shape = None
-        self._frame_seq = 0
-        self._obs_seq = 0
+        # a stopped camera's newest frame (maybe not drawn yet) must not come back under a new label
+        self._frame_seq, self._obs_seq = (seen.frame_seq, seen.obs_seq) if seen is not None else (0, 0)
         self.last_observation = None
         self.overlay.show_face(None)
         self._shown_times.clear()
