@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import contextlib
+import os
 import textwrap
 from pathlib import Path
 
@@ -313,3 +314,87 @@ max = 100
 neutral = 100
 """
 
+
+
+_REFERENCE_TICKER = (
+    "import sys, time\n"
+    "with open(sys.argv[1], 'w', buffering=1) as f:\n"
+    "    while True:\n"
+    "        f.write(f'{time.perf_counter()}\\n')\n"
+    "        time.sleep(0.01)\n")
+
+
+class LoopGaps:
+    """The GUI thread's event-loop gaps (between ticks of a 10 ms timer) while a job runs, and the
+    machine's own stalls taken out of them.
+
+    Why not the bare gaps: on a stalled machine (CI's shared cores, or ours under load) nothing is
+    scheduled for a second or more, and a bound on the bare gaps fails without the GUI having done
+    anything wrong.  A second *process* ticks the same way (its own interpreter, so neither the GIL
+    nor a blocked GUI thread can hold it up) and writes its ticks to a file; a stretch where it did
+    not tick either was the machine, not the GUI.  What is left of a gap, :meth:`blocked`, is the
+    time the GUI thread could have run and did not: a job holding the GIL, or a wait in the GUI
+    thread, still shows in full.  ``perf_counter`` is the system's monotonic clock, the same in both
+    processes."""
+
+    def __init__(self) -> None:
+        import tempfile
+        from pathlib import Path
+
+        fd, name = tempfile.mkstemp(prefix="faceapp-ticks-", suffix=".txt")
+        os.close(fd)
+        self.path = Path(name)
+        self.ticks: list[float] = []
+
+    def __enter__(self) -> "LoopGaps":
+        import subprocess
+        import sys
+        import time
+
+        from PySide6.QtCore import QTimer
+
+        self._ref = subprocess.Popen([sys.executable, "-c", _REFERENCE_TICKER, str(self.path)])
+        deadline = time.perf_counter() + 30.0
+        while not (self.path.exists() and self.path.read_text().count("\n") >= 2):
+            assert time.perf_counter() < deadline, "the reference ticker did not start"
+            time.sleep(0.01)
+        self._timer = QTimer()
+        self._timer.setInterval(10)
+        self._timer.timeout.connect(lambda: self.ticks.append(time.perf_counter()))
+        self._timer.start()
+        self.ticks.append(time.perf_counter())     # the job's start and end bound the first and last gap
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import time
+
+        self._timer.stop()
+        self.ticks.append(time.perf_counter())
+        time.sleep(0.03)                       # the reference's tick after the GUI's last one
+        self._ref.terminate()
+        self._ref.wait(10)
+        lines = self.path.read_text().splitlines()
+        self.path.unlink()
+        self.reference = [float(v) for v in lines[:-1] if v.strip()]   # the last line may be cut
+
+    def gaps(self) -> list[float]:
+        """The bare gaps (s) between the GUI thread's ticks."""
+        return [b - a for a, b in zip(self.ticks, self.ticks[1:])]
+
+    def blocked(self) -> list[float]:
+        """Each gap less the time within it when the reference process did not tick either
+        (its gaps beyond 30 ms: a sleep of 10 ms that took longer than that was a stall)."""
+        import numpy as np
+
+        ref = np.asarray(self.reference)
+        stalls = [(a, b) for a, b in zip(ref, ref[1:]) if b - a > 0.03]
+        out = []
+        for a, b in zip(self.ticks, self.ticks[1:]):
+            stalled = sum(max(0.0, min(b, s1) - max(a, s0)) for s0, s1 in stalls)
+            out.append(b - a - stalled)
+        return out
+
+    def report(self) -> str:
+        g, blk = self.gaps(), self.blocked()
+        return (f"{len(g)} gaps, max {max(g) * 1000:.0f} ms, of it the GUI's {max(blk) * 1000:.0f} ms "
+                f"(reference stalls {sum(1 for a, b in zip(self.reference, self.reference[1:]) if b - a > 0.03)})")

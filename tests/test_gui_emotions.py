@@ -9,7 +9,6 @@ every write of the transport is logged to check the safety stage's speed limit.
 """
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -23,6 +22,7 @@ from faceapp.gui.emotions_job import blend_spec, values_at  # noqa: E402
 from faceapp.gui.main_window import MainWindow  # noqa: E402
 from faceapp.hardware.poses import PoseLibrary  # noqa: E402
 from faceapp.plugins import registries  # noqa: E402
+from helpers import LoopGaps  # noqa: E402
 from synthetic_dataset import write_synthetic_dataset  # noqa: E402
 
 COMPUTE_TIMEOUT_MS = 120_000
@@ -60,18 +60,13 @@ def log_writes(transport) -> list[np.ndarray]:
     return log
 
 
-def compute(qtbot, page) -> list[float]:
-    """Run Compute; returns the gaps between 10 ms timer ticks meanwhile (event-loop stalls)."""
-    ticks: list[float] = []
-    timer = QTimer()
-    timer.setInterval(10)
-    timer.timeout.connect(lambda: ticks.append(time.perf_counter()))
-    timer.start()
-    with qtbot.waitSignal(page.computed, timeout=COMPUTE_TIMEOUT_MS) as sig:
-        qtbot.mouseClick(page.compute_button, Qt.MouseButton.LeftButton)
-    timer.stop()
+def compute(qtbot, page) -> LoopGaps:
+    """Run Compute; returns its event-loop gaps (:class:`helpers.LoopGaps`)."""
+    with LoopGaps() as loop:
+        with qtbot.waitSignal(page.computed, timeout=COMPUTE_TIMEOUT_MS) as sig:
+            qtbot.mouseClick(page.compute_button, Qt.MouseButton.LeftButton)
     assert sig.args[0] == "returned", page.progress_label.text()
-    return [b - a for a, b in zip(ticks, ticks[1:])]
+    return loop
 
 
 def test_expressions_reach_the_head_through_the_safety_stage(qtbot, dataset):
@@ -79,9 +74,9 @@ def test_expressions_reach_the_head_through_the_safety_stage(qtbot, dataset):
     head = w.session.head
     assert not page.buttons["happy"].isEnabled()          # nothing computed yet
     assert page.set_dataset(str(dataset))
-    gaps = compute(qtbot, page)
-    print(f"compute: {len(gaps)} gaps, max {max(gaps) * 1000:.0f} ms")
-    assert gaps and max(gaps) < 0.25, f"event loop blocked for {max(gaps) * 1000:.0f} ms"
+    loop = compute(qtbot, page)
+    print(f"compute: {loop.report()}")
+    assert max(loop.blocked()) < 0.25, f"event loop blocked: {loop.report()}"
     prep = page.prep
     assert prep.method == "solve" and set(prep.entries) == set(page.buttons)
     assert page.buttons["happy"].isEnabled() and "6 expressions" in page.progress_label.text()

@@ -23,7 +23,7 @@ from faceapp.gui.record_page import PAGE_CAMERA, PAGE_DONE, PAGE_OUTPUT, PAGE_PR
 from faceapp.gui.worker import Worker  # noqa: E402
 from faceapp.plugins import registries  # noqa: E402
 from helpers import TINY_RECORDING as TINY  # noqa: E402
-from helpers import gaps_while  # noqa: E402
+from helpers import LoopGaps  # noqa: E402
 from helpers import make_record_wizard as make_wizard  # noqa: E402
 
 TINY_ROWS = 12   # 6 neutral + 2 random holds of 1 frame, 2 x 2 x 1 interpolation frames
@@ -202,8 +202,9 @@ def test_recording_keeps_event_loop_free(qtbot, tmp_path):
     w.restart()
     w.next()
     assert w.currentId() == PAGE_RUN
-    gaps = gaps_while(qtbot, lambda: w.run_page.isComplete(), 60000)
+    with LoopGaps() as loop:
+        qtbot.waitUntil(lambda: w.run_page.isComplete(), timeout=60000)
     assert w.run_page.status() == "complete", w.run_page.error
-    print(f"record: {len(gaps)} gaps, max {max(gaps) * 1000:.0f} ms")
-    assert max(gaps) < 0.25, f"event loop blocked for {max(gaps) * 1000:.0f} ms"
+    print(f"record: {loop.report()}")
+    assert max(loop.blocked()) < 0.25, f"event loop blocked: {loop.report()}"
     w.shutdown()

@@ -2,7 +2,6 @@
 and one configuration is trained and saved; the results come back when the dataset is reopened."""
 from __future__ import annotations
 
-import time
 
 import pytest
 
@@ -13,6 +12,7 @@ from PySide6.QtCore import QTimer  # noqa: E402
 
 from faceapp.gui.train_page import TrainPage  # noqa: E402
 from faceapp.plugins import registries  # noqa: E402
+from helpers import LoopGaps  # noqa: E402
 from synthetic_dataset import write_synthetic_dataset  # noqa: E402
 
 
@@ -29,21 +29,13 @@ def make_page(qtbot) -> TrainPage:
     return page
 
 
-def run_and_measure(qtbot, page: TrainPage, start, timeout_ms: int = 120000) -> list[float]:
-    ticks: list[float] = []
-    timer = QTimer()
-    timer.setInterval(10)
-    timer.timeout.connect(lambda: ticks.append(time.perf_counter()))
-    timer.start()
-    with qtbot.waitSignal(page.job_finished, timeout=timeout_ms) as sig:
-        assert start() is not None
-    timer.stop()
+def run_and_measure(qtbot, page: TrainPage, start, timeout_ms: int = 120000) -> LoopGaps:
+    """Run a job of the page; returns its event-loop gaps (:class:`helpers.LoopGaps`)."""
+    with LoopGaps() as loop:
+        with qtbot.waitSignal(page.job_finished, timeout=timeout_ms) as sig:
+            assert start() is not None
     assert sig.args[1] == "returned", page.progress_label.text()
-    gaps = [b - a for a, b in zip(ticks, ticks[1:])]
-    if gaps:
-        i = max(range(len(gaps)), key=gaps.__getitem__)
-        print(f"max gap {gaps[i] * 1000:.0f} ms at {ticks[i] - ticks[0]:.2f} s of {ticks[-1] - ticks[0]:.2f} s")
-    return gaps
+    return loop
 
 
 def test_train_page_analyzes_evaluates_and_trains(qtbot, small_dataset, tmp_path):
@@ -56,9 +48,9 @@ def test_train_page_analyzes_evaluates_and_trains(qtbot, small_dataset, tmp_path
     assert page.analysis is not None and "AU10" in page.analysis["uncorrelated_aus"]
     assert len(page.heatmap.marks.data) == len(page.analysis["actuators"])   # the AU10 column is marked
 
-    gaps = run_and_measure(qtbot, page, page.evaluate)
-    print(f"evaluate: {len(gaps)} gaps, max {max(gaps) * 1000:.0f} ms")
-    assert max(gaps) < 0.25, f"event loop blocked for {max(gaps) * 1000:.0f} ms"
+    loop = run_and_measure(qtbot, page, page.evaluate)
+    print(f"evaluate: {loop.report()}")
+    assert max(loop.blocked()) < 0.25, f"event loop blocked: {loop.report()}"
     d = page.results
     assert d is not None and "distances+lr" in d["configurations"]
     assert page.table.rowCount() == len(d["configurations"]) + 4     # a paper row under each of the four

@@ -118,10 +118,11 @@ def test_dlib_sees_the_ground_truth_landmarks(head, rig):
     """A real 68-point model on rendered frames agrees with the truth (mean < 3 % of the outer
     inter-ocular distance) at random facial poses."""
     import dlib
-    import face_recognition_models
+
+    from faceapp_dlib.extractor import predictor_path   # not face_recognition_models: it imports pkg_resources
 
     detector = dlib.get_frontal_face_detector()
-    predictor = dlib.shape_predictor(face_recognition_models.pose_predictor_model_location())
+    predictor = dlib.shape_predictor(str(predictor_path()))
     rng = np.random.default_rng(11)
     learn = [head.index(a.name) for a in head.learned]
     errors = []

@@ -1,9 +1,12 @@
-"""Built-in extractor ``dlib68``: dlib's HOG detector and 68-point predictor with tracking, head pose
-from a generic 3D face, 3D landmarks, and AU intensities *estimated* from landmark geometry.
+"""Built-in extractor ``dlib68``: a face detector (BlazeFace, or dlib's HOG) and dlib's 68-point
+predictor with tracking, head pose from a generic 3D face, 3D landmarks, and AU intensities
+*estimated* from landmark geometry.
 
-Works offline: ``dlib-bin`` is a prebuilt wheel and ``face_recognition_models`` ships the predictor
-file.  See :mod:`faceapp_dlib.extractor` for the method and :mod:`faceapp_dlib.aus` for the
-geometry behind each AU estimate.
+Works offline: ``dlib-bin`` is a prebuilt wheel, ``face_recognition_models`` ships the predictor
+file, and the BlazeFace detector models are vendored in ``models/`` (run by OpenCV's own TFLite
+importer: no other runtime).  See :mod:`faceapp_dlib.extractor` for the method,
+:mod:`faceapp_dlib.tracker` for the detector's use and :mod:`faceapp_dlib.aus` for the geometry
+behind each AU estimate.
 """
 from __future__ import annotations
 
@@ -25,8 +28,8 @@ def _available():
 
 DLIB68 = ExtractorKind(
     name="dlib68",
-    description="dlib HOG face detector + 68-point landmarks with tracking; pose via solvePnP; "
-                "AU intensities are an estimate from landmark geometry",
+    description="BlazeFace face detector (option detector=hog: dlib HOG) + dlib 68-point landmarks "
+                "with tracking; pose via solvePnP; AU intensities are an estimate from landmark geometry",
     create=_create,
     available=_available,
     estimates_aus=True,

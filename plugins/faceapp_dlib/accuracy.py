@@ -20,10 +20,12 @@ import statistics
 import sys
 import time
 from dataclasses import asdict, dataclass
+from typing import Iterator
 
 import numpy as np
 
 from faceapp.features.facemodel import inter_ocular
+from faceapp.hardware.camera import Frame
 from faceapp.plugins import Registries, registries
 
 
@@ -61,36 +63,44 @@ def random_poses(head, n: int, seed: int) -> np.ndarray:
     return poses
 
 
-def measure(poses: int = 200, seed: int = 0, reg: Registries | None = None,
-            extractor_options: dict | None = None) -> Accuracy:
-    """Run the protocol of the module docstring and return both figures."""
+def pose_frames(poses: int = 200, seed: int = 0, reg: Registries | None = None) -> Iterator[Frame]:
+    """The protocol's frames (see the module docstring): one settled frame per random pose, with its
+    ground truth."""
     reg = reg or registries()
     head = reg.heads.get("simulated")
     transport = reg.transports.get("sim").open(head)
     camera = reg.frame_sources.get("sim").open("sim", head=head, transport=transport)
-    ex = reg.extractors.get("dlib68").create(**(extractor_options or {}))
-    errors, times = [], []
-    detected = 0
     try:
         for values in random_poses(head, poses, seed):
             transport.send_now(values)
             transport.clock.sleep(float(head.settle))
             camera.flush()
-            frame = camera.read()
+            yield camera.read()
+    finally:
+        camera.close()
+        transport.close()
+
+
+def measure(poses: int = 200, seed: int = 0, reg: Registries | None = None,
+            extractor_options: dict | None = None) -> Accuracy:
+    """Run the protocol of the module docstring and return both figures."""
+    reg = reg or registries()
+    ex = reg.extractors.get("dlib68").create(**(extractor_options or {}))
+    errors, times = [], []
+    detected = 0
+    try:
+        for frame in pose_frames(poses, seed, reg):
             t0 = time.perf_counter()
             obs = ex.extract(frame)
             times.append((time.perf_counter() - t0) * 1000.0)
-            truth = frame.truth
             if not obs.success:
                 continue
             detected += 1
-            ref = np.asarray(truth.landmarks_2d, dtype=float)
+            ref = np.asarray(frame.truth.landmarks_2d, dtype=float)
             err = np.linalg.norm(obs.landmarks_2d - ref, axis=1).mean() / float(inter_ocular(ref))
             errors.append(float(err))
     finally:
         ex.close()
-        camera.close()
-        transport.close()
     e = np.array(errors) if errors else np.array([np.nan])
     return Accuracy(poses=poses, seed=seed, detected=detected, detection_rate=detected / poses,
                     mean_error_iod=float(e.mean()), median_error_iod=float(np.median(e)),

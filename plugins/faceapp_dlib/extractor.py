@@ -1,6 +1,14 @@
-"""The ``dlib68`` extractor: dlib's HOG face detector and 68-point shape predictor, with tracking.
+"""The ``dlib68`` extractor: a face detector and dlib's 68-point shape predictor, with tracking.
 
-Per frame:
+The detector is an option (issue 20): ``detector="blazeface"`` (MediaPipe's BlazeFace, run by
+OpenCV, finds the face, and HOG draws its box wherever it sees it; :mod:`faceapp_dlib.tracker` says
+how it finds, follows and lets go of the face: the same steps as below, with BlazeFace searching the
+whole frame instead of HOG, and confirming the face where HOG misses it instead of coasting,
+the 68 points checked against its key points), ``detector="hog"`` (dlib's HOG detector alone, the
+steps below), or ``"auto"`` (the default: BlazeFace when its vendored model file is present, else
+HOG).  The landmarks, pose and AUs (steps 2-4) are the same for both.
+
+Per frame with the HOG detector:
 
 1. **Find the face.**  While tracking, the face is searched only *near the last one*.  The box the
    detector would give is predicted from the last landmarks (their rigid part: eye corners, nose,
@@ -28,9 +36,9 @@ Per frame:
    :data:`CHIN_PASSES` times, and the jaw line and lower lip (:data:`LOWER_FACE`) are taken from the
    last prediction; the rest of the face is kept from the first (issue 13).
 3. **Pose and 3D landmarks**: :mod:`faceapp_dlib.pose` (``cv2.solvePnP`` against
-   :mod:`faceapp.features.facemodel`).  Intrinsics come from ``frame.meta['camera_matrix']`` or
-   ``frame.meta['focal_px']`` when the camera knows them, else OpenFace's guess from the image
-   size.
+   :mod:`faceapp.features.facemodel`).  Intrinsics come from
+   ``frame.meta['camera_matrix']`` or ``frame.meta['focal_px']`` when the camera knows them, else
+   OpenFace's guess from the image size.
 4. **AU intensities**: an *estimate* from landmark geometry relative to the neutral face
    (:mod:`faceapp_dlib.aus`).
 
@@ -42,9 +50,12 @@ pixels, as dlib gives them.
 """
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import threading
 from collections import Counter
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -58,7 +69,9 @@ from faceapp.features.landmarks import STABLE
 from faceapp.data.observation import Observation
 
 from .aus import AuEstimator
+from .blazeface import missing as blazeface_missing
 from .pose import fit_pose
+from .tracker import FaceFinder, crop_around, fits, iou
 
 ANCHOR = np.array(STABLE)
 """Landmarks the predicted box is anchored to: they move little with expressions."""
@@ -89,8 +102,31 @@ points (brows, eyes, nose, mouth corners and upper lip) were not limited by the 
 box's different starting shape only adds noise to them (replacing all 68 points: train RMSE 20.6
 and identity 1 mouth_corner_back 62, against 19.7 and 56 with these only)."""
 
+DETECTORS = ("auto", "blazeface", "hog")
+"""The ``detector`` option's values (see the module docstring)."""
+
 _models: dict[str, object] = {}
 _models_lock = threading.Lock()
+
+
+PREDICTOR_FILE = "models/shape_predictor_68_face_landmarks.dat"
+"""The 68-point predictor inside the ``face_recognition_models`` package."""
+
+
+def predictor_path() -> Path:
+    """Where ``face_recognition_models`` keeps the 68-point predictor, found without importing it:
+    its ``__init__`` imports ``pkg_resources``, which setuptools 81 and later no longer have (and a
+    venv need not have setuptools at all), so importing it can fail where the file is there."""
+    spec = importlib.util.find_spec("face_recognition_models")
+    if spec is None or not spec.submodule_search_locations:
+        raise UserError("the dlib68 extractor needs face_recognition_models (the 68-point predictor "
+                        "file); pip install face_recognition_models")
+    for folder in spec.submodule_search_locations:
+        path = Path(folder) / PREDICTOR_FILE
+        if path.is_file():
+            return path
+    raise UserError(f"face_recognition_models has no {PREDICTOR_FILE} (a broken install?); "
+                    "pip install --force-reinstall face_recognition_models")
 
 
 def models() -> tuple[object, object]:
@@ -100,21 +136,22 @@ def models() -> tuple[object, object]:
         if "predictor" not in _models:
             try:
                 import dlib
-                import face_recognition_models
-            except ImportError as exc:  # pragma: no cover - both are dependencies
-                raise UserError(f"the dlib68 extractor needs dlib and face_recognition_models: {exc}; "
-                                "pip install dlib-bin face_recognition_models") from None
+            except ImportError as exc:  # pragma: no cover - a dependency
+                raise UserError(f"the dlib68 extractor needs dlib: {exc}; pip install dlib-bin") from None
+            path = predictor_path()
             _models["detector"] = dlib.get_frontal_face_detector()
-            _models["predictor"] = dlib.shape_predictor(face_recognition_models.pose_predictor_model_location())
+            _models["predictor"] = dlib.shape_predictor(str(path))
         return _models["detector"], _models["predictor"]
 
 
 def available() -> str | None:
     try:
-        import dlib  # noqa: F401
-        import face_recognition_models  # noqa: F401
+        importlib.import_module("dlib")
+        predictor_path()
     except ImportError as exc:
-        return f"dlib68 needs dlib and face_recognition_models ({exc}); pip install dlib-bin face_recognition_models"
+        return f"dlib68 needs dlib ({exc}); pip install dlib-bin"
+    except UserError as exc:
+        return str(exc)
     return None
 
 
@@ -179,14 +216,6 @@ def _box_from(anchor: Anchor, rel: np.ndarray) -> tuple[float, float, float, flo
     return cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2
 
 
-def _iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
-    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = ix * iy
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
-
-
 def _confidence(score: float) -> float:
     """Detector score (0 at dlib's threshold, about 1-3 for clear faces) mapped to 0..1."""
     return float(1.0 / (1.0 + np.exp(-(2.0 * score + 1.0))))
@@ -202,8 +231,15 @@ class Dlib68Extractor(Extractor):
 
     def __init__(self, tracking: bool = True, verify_every: int = 5, grace: int = 2,
                  min_similarity: float = 0.6, neutral_frames: int = 10, focal_px: float | None = None,
-                 crop_threshold: float = -0.4):
+                 crop_threshold: float = -0.4, detector: str = "auto", blazeface_model: str = "short"):
         self.tracking = bool(tracking)
+        if detector not in DETECTORS:
+            raise UserError(f"dlib68: unknown detector {detector!r}; choose one of {', '.join(DETECTORS)}")
+        if detector == "auto":
+            detector = "hog" if blazeface_missing(blazeface_model) else "blazeface"
+        self.detector = detector
+        """``blazeface`` or ``hog``: the detector this instance uses (``auto`` resolved)."""
+        self._finder = FaceFinder(blazeface_model) if detector == "blazeface" else None
         self.verify_every = max(1, int(verify_every))
         self.grace = int(grace)
         self.min_similarity = float(min_similarity)
@@ -215,7 +251,9 @@ class Dlib68Extractor(Extractor):
         self.stats: Counter = Counter()
         """How frames were handled: ``track`` (cheap path), ``crop`` (confirmed by the detector near
         the last face), ``coast`` (detector missed, patch still matched), ``lost`` (track dropped),
-        ``full`` (whole-frame searches) and ``none`` (frames without a face)."""
+        ``full`` (whole-frame searches) and ``none`` (frames without a face); with BlazeFace also
+        ``blaze`` (confirmed by the detector in a crop around the last face) and ``misfit`` (68
+        points that did not sit on the detected face, dropped)."""
 
     # -- Extractor ----------------------------------------------------------------------------------
     @property
@@ -262,7 +300,7 @@ class Dlib68Extractor(Extractor):
         aus = self.au_estimator.estimate(frontal)
         x0, y0 = lm.min(axis=0)
         x1, y1 = lm.max(axis=0)
-        conf = _confidence(score) * (0.5 ** misses)
+        conf = score * (0.5 ** misses)
         return Observation(
             success=True, confidence=round(conf, 4), landmarks_2d=lm,
             landmarks_3d=np.round(fit.landmarks_3d, 3), pose_t=np.round(fit.tvec.reshape(3), 3),
@@ -308,6 +346,8 @@ class Dlib68Extractor(Extractor):
     def _search(self, gray: np.ndarray):
         """Full-frame search: scaled down first when the frame is large, then full size, then up."""
         self.stats["full"] += 1
+        if self._finder is not None:
+            return self._blaze(gray, self._finder.search(gray))
         h, w = gray.shape
         scales = []
         if min(h, w) >= 2 * FULL_SCALE_MIN_FACE:
@@ -326,7 +366,7 @@ class Dlib68Extractor(Extractor):
                 (x0, y0, x1, y1), score = max(hits, key=lambda hs: (hs[0][2] - hs[0][0]) * (hs[1] + 2.0))
                 box = (x0 / s, y0 / s, x1 / s, y1 / s)
                 lm = self._predict(gray, box)
-                return lm, _box_rel(_anchor(lm), box), score, 0, _patch(gray, box)
+                return lm, _box_rel(_anchor(lm), box), _confidence(score), 0, _patch(gray, box)
         return None
 
     def _follow(self, gray: np.ndarray):
@@ -338,19 +378,11 @@ class Dlib68Extractor(Extractor):
             return None
         tr.since += 1
         if tr.template is not None and tr.since < self.verify_every:
-            # Cheap path: landmarks in the predicted box, accepted if the face still looks the same.
-            lm = self._predict(gray, pred)
-            a = _anchor(lm)
-            if np.linalg.norm(a[0] - tr.anchor[0]) > 0.1 * tr.anchor[1]:
-                lm = self._predict(gray, _box_from(a, tr.box_rel))  # moved: once more, centred on it
-                a = _anchor(lm)
-            if self._plausible(tr.anchor, a):
-                ncc = _ncc(tr.template, _patch(gray, _box_from(a, tr.box_rel)))
-                if ncc >= self.min_similarity:
-                    self.stats["track"] += 1
-                    return lm, tr.box_rel, tr.score, tr.misses, tr.template
-        # Confirm with the detector on a small crop around the predicted box.
+            cheap = self._cheap(gray, tr, pred)
+            if cheap is not None:
+                return cheap
         tr.since = 0
+        # Confirm with the detector on a small crop around the predicted box.
         box = self._detect_near(gray, pred)
         if box is not None:
             (box, score) = box
@@ -359,7 +391,16 @@ class Dlib68Extractor(Extractor):
             if not self._plausible(tr.anchor, a):
                 return None
             self.stats["crop"] += 1
-            return lm, _box_rel(a, box), score, 0, _patch(gray, box)
+            return lm, _box_rel(a, box), _confidence(score), 0, _patch(gray, box)
+        if self._finder is not None:
+            # HOG missed it: BlazeFace in a crop around the face decides (tracker.FaceFinder.follow),
+            # with no grace frames: when it does not see the face there either, the face is lost
+            found = self._blaze(gray, self._finder.follow(gray, pred), hog_missed=True)
+            if found is not None and not self._plausible(tr.anchor, _anchor(found[0])):
+                return None
+            if found is not None:
+                self.stats["blaze"] += 1
+            return found
         misses = tr.misses + 1
         if misses > self.grace:
             return None
@@ -373,23 +414,59 @@ class Dlib68Extractor(Extractor):
         self.stats["coast"] += 1
         return lm, tr.box_rel, tr.score, misses, tr.template
 
+    def _cheap(self, gray: np.ndarray, tr: _Track, pred: tuple[float, float, float, float]):
+        """The cheap path between two detector confirmations: landmarks in the predicted box,
+        accepted if the face still looks as it did at the last confirmation (normalised
+        cross-correlation of the face patch with its template); None sends the frame to the
+        detector.  A blank or other picture, or landmarks sliding off the face, fail the
+        correlation, so the detector decides at once."""
+        lm = self._predict(gray, pred)
+        a = _anchor(lm)
+        if np.linalg.norm(a[0] - tr.anchor[0]) > 0.1 * tr.anchor[1]:
+            lm = self._predict(gray, _box_from(a, tr.box_rel))  # moved: once more, centred on it
+            a = _anchor(lm)
+        if not self._plausible(tr.anchor, a):
+            return None
+        if _ncc(tr.template, _patch(gray, _box_from(a, tr.box_rel))) < self.min_similarity:
+            return None
+        self.stats["track"] += 1
+        return lm, tr.box_rel, tr.score, tr.misses, tr.template
+
+    def _blaze(self, gray: np.ndarray, found, hog_missed: bool = False):
+        """Landmarks for a BlazeFace detection (a :class:`~faceapp_dlib.tracker.Found` or None), in
+        the tuple :meth:`_search` gives; None when the 68 points do not sit on the detected face.
+
+        The predictor is given HOG's own box whenever HOG, run on a small crop around the detection,
+        sees the face there (the box it was trained on: the landmarks, and so every model trained on
+        them, stay what they were with HOG alone), and the HOG-like box made from BlazeFace's only
+        when it does not (a hand over the mouth, a turned head, a small face)."""
+        if found is None:
+            return None
+        hog = None if hog_missed else self._detect_near(gray, found.box)
+        if hog is not None:
+            found = self._finder.learn(found, hog[0])
+            box, score = hog[0], _confidence(hog[1])
+        else:
+            box, score = found.box, found.score
+        lm = self._predict(gray, box)
+        if not fits(lm, found.keypoints):
+            self.stats["misfit"] += 1
+            return None
+        return lm, _box_rel(_anchor(lm), box), score, 0, _patch(gray, box)
+
     def _detect_near(self, gray: np.ndarray, pred: tuple[float, float, float, float]):
         """The detector on a crop around ``pred`` scaled so the face is ~90 px: (box, score) or None."""
-        h, w = gray.shape
-        bw = pred[2] - pred[0]
-        cx, cy = (pred[0] + pred[2]) / 2, (pred[1] + pred[3]) / 2
-        half = CROP_MARGIN * bw / 2
-        x0, y0 = int(max(0, np.floor(cx - half))), int(max(0, np.floor(cy - half)))
-        x1, y1 = int(min(w, np.ceil(cx + half))), int(min(h, np.ceil(cy + half)))
-        if x1 - x0 < 8 or y1 - y0 < 8:
+        window = crop_around(pred, CROP_MARGIN, gray.shape[1], gray.shape[0])
+        if window is None:
             return None
-        s = CROP_FACE_PX / bw
+        x0, y0, x1, y1 = window
+        s = CROP_FACE_PX / (pred[2] - pred[0])
         crop = cv2.resize(gray[y0:y1, x0:x1], (max(1, round((x1 - x0) * s)), max(1, round((y1 - y0) * s))),
                           interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
         best = None
         for (a0, b0, a1, b1), sc in self._detect(crop, self.crop_threshold):
             cand = (a0 / s + x0, b0 / s + y0, a1 / s + x0, b1 / s + y0)
-            ov = _iou(cand, pred)
+            ov = iou(cand, pred)
             if ov > 0.3 and (best is None or ov > best[0]):
                 best = (ov, cand, sc)
         return None if best is None else (best[1], best[2])
