@@ -172,3 +172,36 @@ def test_through_the_mirror_feed(src, virtual):
     assert any(seen) and not seen[-1]                  # faces, then none once the sender stopped
     assert max(waits) < 0.25
     assert src.counters()["frames"] == 20
+
+
+def test_the_wait_starts_from_the_rate_the_packets_declare(src):
+    """Live Link Face's packets carry their rate: a 30/s take is waited for 3 periods of 1/30 s from
+    its first packet on, not of the 60/s assumed before any packet came."""
+    from faceapp_cameras.netsource import DEFAULT_FPS, IDLE_PERIODS
+
+    assert src._period == pytest.approx(1 / DEFAULT_FPS)
+    src.handle(build_packet(VALUES, frame=1, rate=(30, 1)), arrival=10.0)
+    assert src.fps == 30 and src._period == pytest.approx(1 / 30)
+    src.handle(build_packet(VALUES, frame=2, rate=(30, 1)), arrival=10.0 + 1 / 30)
+    assert src._period == pytest.approx(1 / 30)
+    t0 = time.perf_counter()
+    assert read_frame(src) is not None                       # the newest frame, at once
+    empty = src.read()                                       # nothing new: waits IDLE_PERIODS / 30 s
+    assert empty.meta.get("idle") and not empty.meta["observation"].success
+    assert time.perf_counter() - t0 >= IDLE_PERIODS / 30 * 0.9
+
+
+def test_a_sender_that_declares_no_rate_is_measured_from_its_first_step():
+    from faceapp_cameras.ifacialmocap import IFacialMocapSource, build_text
+    from faceapp_cameras.netsource import DEFAULT_FPS
+
+    s = IFacialMocapSource("ifacialmocap:127.0.0.1", listen_port=0)
+    try:
+        assert s._period == pytest.approx(1 / DEFAULT_FPS)
+        for k in range(2):
+            s.handle(build_text({"jawOpen": 0.5}).encode(), arrival=5.0 + k / 30)
+        assert s._period == pytest.approx(1 / 30)             # the first step, not a tenth of the way
+        s.handle(build_text({"jawOpen": 0.5}).encode(), arrival=5.0 + 2 / 30 + 0.01)
+        assert s._period == pytest.approx(0.9 / 30 + 0.1 * (1 / 30 + 0.01))   # then smoothed
+    finally:
+        s.close()

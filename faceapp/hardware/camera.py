@@ -47,6 +47,11 @@ class Frame:
     meta: dict[str, Any] = field(default_factory=dict)
 
 
+SENDER_SILENT_S = 1.0
+"""A network source that has had no packet for longer than this has stopped sending: its summary
+and the Mirror page's packet counters say so (a sender that merely lost the face still sends)."""
+
+
 class FrameSource:
     """Interface of a camera.
 

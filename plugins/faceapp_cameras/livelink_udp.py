@@ -134,7 +134,7 @@ class LiveLinkSource(UdpSource):
         self.subject, self.device = p["subject"], p["device"]
         num, den = p["rate"]
         if den > 0 and 10 <= num / den <= 240:
-            self.fps = num / den
+            self.declare_rate(num / den)
         if p["values"] is None:
             return Observation.failed()
         vals = np.asarray(p["values"], dtype=float)

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from faceapp.data.observation import Observation
-from faceapp.hardware.camera import Frame, FrameSource
+from faceapp.hardware.camera import SENDER_SILENT_S, Frame, FrameSource
 from faceapp.util.clock import RealClock
 from faceapp.util.errors import UserError
 from faceapp.util.latest import Latest
@@ -121,6 +121,8 @@ class NetworkSource(FrameSource):
         self._first_malformed: str | None = None
         self._last_arrival: float | None = None
         self._period = 1.0 / self.fps
+        self._measured = 0          # steps between packets measured so far
+        self._declared = False      # the sender said its rate (declare_rate)
         self._index = 0
         self._last_t = -np.inf
         self._closed = False
@@ -189,11 +191,26 @@ class NetworkSource(FrameSource):
             if self._last_arrival is not None:
                 step = now - self._last_arrival
                 if 0 < step < 1.0:   # the sender's rate, smoothed; a pause is not a rate
-                    self._period = 0.9 * self._period + 0.1 * min(max(step, 1 / MAX_FPS), 1 / MIN_FPS)
+                    step = min(max(step, 1 / MAX_FPS), 1 / MIN_FPS)
+                    # the first step replaces the assumed rate outright (a 30/s sender would
+                    # otherwise be waited for half a period until the average had moved), unless
+                    # the sender declared its rate
+                    first = self._measured == 0 and not self._declared
+                    self._period = step if first else 0.9 * self._period + 0.1 * step
+                    self._measured += 1
             self._last_arrival = now
         obs.timestamp = now
         self._latest.put(obs)
         return obs
+
+    def declare_rate(self, fps: float) -> None:
+        """The rate the sender says it streams at (Live Link Face's packets carry it): the wait
+        starts from it instead of :data:`DEFAULT_FPS`, and the measured steps then refine it."""
+        with self._lock:
+            self.fps = float(fps)
+            if not self._declared and self._measured == 0:
+                self._period = 1.0 / self.fps
+            self._declared = True
 
     # -- the reader's side ---------------------------------------------------------------------
     def read(self) -> Frame | None:
@@ -249,7 +266,7 @@ class NetworkSource(FrameSource):
             text += "; nothing ever arrived: is the sender running and sending to this machine and port?"
         else:
             silent = self.silent_for()
-            if silent is not None and silent > 1.0:
+            if silent is not None and silent > SENDER_SILENT_S:
                 text += f"; the sender was silent for the last {silent:.1f} s"
         return text
 
