@@ -3,7 +3,11 @@ from __future__ import annotations
 
 import contextlib
 import os
+import subprocess
+import sys
+import tempfile
 import textwrap
+import time
 from pathlib import Path
 
 import cv2
@@ -106,24 +110,6 @@ def make_distribution(root: Path, dist: str, module: str, body: str) -> None:
     (info / "entry_points.txt").write_text(f"[faceapp]\n{module} = {module}\n")
 
 
-def gaps_while(qtbot, until, timeout_ms: int) -> list[float]:
-    """Event-loop gaps (s) between ticks of a 10 ms timer until ``until()`` holds."""
-    import time
-
-    from PySide6.QtCore import QTimer
-
-    ticks: list[float] = []
-    timer = QTimer()
-    timer.setInterval(10)
-    timer.timeout.connect(lambda: ticks.append(time.perf_counter()))
-    timer.start()
-    try:
-        qtbot.waitUntil(until, timeout=timeout_ms)
-    finally:
-        timer.stop()
-    return [b - a for a, b in zip(ticks, ticks[1:])]
-
-
 TINY_RECORDING = {"random_frames": 2, "hold_frames": 1, "interp_steps": 1}
 """A 12-frame protocol for the Record wizard's tests: 2 random poses, 1 frame per hold, 1 step."""
 
@@ -188,8 +174,6 @@ def tmpfs(path: Path, options: str, old_files: dict[str, str] | None = None, rea
     """A real small (or read-only) file system at ``path`` for disk-error tests: a tmpfs mounted with
     ``options`` (e.g. ``size=256k``), holding ``old_files`` (relative path -> text) written before it
     is remounted read-only when ``read_only``; unmounted afterwards.  Skips without mount rights."""
-    import subprocess
-
     import pytest
 
     path.mkdir(exist_ok=True)
@@ -338,20 +322,13 @@ class LoopGaps:
     processes."""
 
     def __init__(self) -> None:
-        import tempfile
-        from pathlib import Path
-
         fd, name = tempfile.mkstemp(prefix="faceapp-ticks-", suffix=".txt")
         os.close(fd)
         self.path = Path(name)
         self.ticks: list[float] = []
 
     def __enter__(self) -> "LoopGaps":
-        import subprocess
-        import sys
-        import time
-
-        from PySide6.QtCore import QTimer
+        from PySide6.QtCore import QTimer   # here: core tests import this module without Qt
 
         self._ref = subprocess.Popen([sys.executable, "-c", _REFERENCE_TICKER, str(self.path)])
         deadline = time.perf_counter() + 30.0
@@ -366,8 +343,6 @@ class LoopGaps:
         return self
 
     def __exit__(self, *exc) -> None:
-        import time
-
         self._timer.stop()
         self.ticks.append(time.perf_counter())
         time.sleep(0.03)                       # the reference's tick after the GUI's last one
@@ -384,8 +359,6 @@ class LoopGaps:
     def blocked(self) -> list[float]:
         """Each gap less the time within it when the reference process did not tick either
         (its gaps beyond 30 ms: a sleep of 10 ms that took longer than that was a stall)."""
-        import numpy as np
-
         ref = np.asarray(self.reference)
         stalls = [(a, b) for a, b in zip(ref, ref[1:]) if b - a > 0.03]
         out = []

@@ -24,7 +24,7 @@ from faceapp.live.mirror_files import STAGES  # noqa: E402
 from faceapp.live.mirror_settings import MIRROR_PARAMS  # noqa: E402
 from faceapp.live.playback import read_pose_stream  # noqa: E402
 from faceapp.plugins import registries  # noqa: E402
-from helpers import gaps_while, tiny_mirror_model  # noqa: E402
+from helpers import LoopGaps, tiny_mirror_model  # noqa: E402
 from mirror_pages import PAGES, open_page  # noqa: E402
 
 PERSON = "sim-person:identity=1,render=0,neutral=0.4,hold=0.3,neck=0"
@@ -104,10 +104,11 @@ def test_page_mirrors_the_person_and_stops_at_neutral(qtbot, model_file, monkeyp
     # camera opens); mirroring reads, extracts, predicts and sends every frame.  All of it runs off
     # the GUI thread, whose handlers only show the newest row: checked by the threads each stage ran
     # on, not by timing the event loop (the gaps are printed only: they depend on the machine's load).
-    opening = gaps_while(qtbot, lambda: page.live.snapshot().rows > 0 and page.robot_view.frames_shown > 0, 20000)
-    gaps = gaps_while(qtbot, mirrored_a_while, 20000)
-    print(f"mirror: opening {len(opening)} gaps, max {max(opening, default=0) * 1000:.0f} ms; "
-          f"running {len(gaps)} gaps, max {max(gaps, default=0) * 1000:.0f} ms (not asserted)")
+    with LoopGaps() as opening:
+        qtbot.waitUntil(lambda: page.live.snapshot().rows > 0 and page.robot_view.frames_shown > 0, timeout=20000)
+    with LoopGaps() as running:
+        qtbot.waitUntil(mirrored_a_while, timeout=20000)
+    print(f"mirror: opening {opening.report()}; running {running.report()} (not asserted)")
     gui = threading.main_thread()
     assert threading.current_thread() is gui                   # the test (and the page) run on the GUI thread
     stages = ("open", "read", "extract", "predict", "send", "robot open", "robot render")

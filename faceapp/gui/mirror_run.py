@@ -31,7 +31,6 @@ import cv2
 import numpy as np
 
 from faceapp.features.extract_process import in_process_registries
-from faceapp.hardware.camera import SENDER_SILENT_S
 from faceapp.hardware.head import Head
 from faceapp.hardware.source_process import sources_in_processes
 from faceapp.learn.modelfile import read_manifest, trained_head
@@ -208,8 +207,6 @@ NETWORK_KINDS: dict[str, NetworkKind] = {
                              "The address FACSvatar's bridge publishes on (needs the pyzmq package).", ":"),
 }
 """The network sources by spec prefix (``kind`` or ``kind:FIELD``)."""
-SENDER_STOPPED_S = SENDER_SILENT_S
-"""Seconds without a frame after which the page says the sender stopped (the sources' own threshold)."""
 
 
 def split_network(spec: str) -> tuple[str, str] | None:

@@ -11,7 +11,8 @@ from PySide6.QtCore import Qt
 from PySide6.QtGui import QFont
 from PySide6.QtWidgets import QComboBox, QGridLayout, QGroupBox, QLabel, QLineEdit
 
-from faceapp.gui.mirror_run import NETWORK_KINDS, SENDER_STOPPED_S, source_help, split_network
+from faceapp.gui.mirror_run import NETWORK_KINDS, source_help, split_network
+from faceapp.hardware.camera import SENDER_SILENT_S
 from faceapp.hardware.head import Head
 from faceapp.live.mirror_files import STAGES
 from faceapp.util.progress import frames_text
@@ -233,7 +234,7 @@ class SourceFields:
 class PacketPanel(QGroupBox):
     """A network sender's packets: received, dropped (a newer one came before the loop took it),
     malformed (could not be read: counted and skipped) and frames without a face; and whether the
-    sender is still sending ("sender stopped" after :data:`SENDER_STOPPED_S` without a frame)."""
+    sender is still sending ("sender stopped" after :data:`SENDER_SILENT_S` without a frame)."""
 
     def __init__(self, parent: Any = None):
         super().__init__("Packets from the sender", parent)
@@ -261,7 +262,7 @@ class PacketPanel(QGroupBox):
             lbl.setText(f"{packets.get(key, 0):,}")
         if not packets.get("received"):
             text, colour = "waiting for the sender: nothing received yet", "#9a6700"
-        elif silent is not None and silent > SENDER_STOPPED_S:
+        elif silent is not None and silent > SENDER_SILENT_S:
             text, colour = f"sender stopped: nothing for {silent:.1f} s", "#d1242f"
         else:
             text, colour = ("receiving" if running else "the session ended"), "#1a7f37"

@@ -121,7 +121,7 @@ class NetworkSource(FrameSource):
         self._first_malformed: str | None = None
         self._last_arrival: float | None = None
         self._period = 1.0 / self.fps
-        self._measured = 0          # steps between packets measured so far
+        self._stepped = False       # a step between two packets has been measured
         self._declared = False      # the sender said its rate (declare_rate)
         self._index = 0
         self._last_t = -np.inf
@@ -195,9 +195,9 @@ class NetworkSource(FrameSource):
                     # the first step replaces the assumed rate outright (a 30/s sender would
                     # otherwise be waited for half a period until the average had moved), unless
                     # the sender declared its rate
-                    first = self._measured == 0 and not self._declared
+                    first = not self._stepped and not self._declared
                     self._period = step if first else 0.9 * self._period + 0.1 * step
-                    self._measured += 1
+                    self._stepped = True
             self._last_arrival = now
         obs.timestamp = now
         self._latest.put(obs)
@@ -208,7 +208,7 @@ class NetworkSource(FrameSource):
         starts from it instead of :data:`DEFAULT_FPS`, and the measured steps then refine it."""
         with self._lock:
             self.fps = float(fps)
-            if not self._declared and self._measured == 0:
+            if not self._declared and not self._stepped:
                 self._period = 1.0 / self.fps
             self._declared = True
 

@@ -118,7 +118,8 @@ def decode(raw_boxes: np.ndarray, raw_scores: np.ndarray, anchor_xy: np.ndarray,
     return boxes, scores[keep].astype(np.float64), kps
 
 
-def _iou_one(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+def iou_with(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """Intersection over union of one ``(x0, y0, x1, y1)`` box with each of ``(n, 4)`` boxes."""
     ix = np.clip(np.minimum(box[2], boxes[:, 2]) - np.maximum(box[0], boxes[:, 0]), 0, None)
     iy = np.clip(np.minimum(box[3], boxes[:, 3]) - np.maximum(box[1], boxes[:, 1]), 0, None)
     inter = ix * iy
@@ -139,7 +140,7 @@ def weighted_nms(boxes: np.ndarray, scores: np.ndarray, kps: np.ndarray,
     for i in range(len(scores)):
         if not alive[i]:
             continue
-        group = alive & (_iou_one(boxes[i], boxes) > iou)
+        group = alive & (iou_with(boxes[i], boxes) > iou)
         group[i] = True
         wts = scores[group][:, None]
         box = (boxes[group] * wts).sum(axis=0) / wts.sum()

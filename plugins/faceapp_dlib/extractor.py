@@ -444,7 +444,7 @@ class Dlib68Extractor(Extractor):
             return None
         hog = None if hog_missed else self._detect_near(gray, found.box)
         if hog is not None:
-            found = self._finder.learn(found, hog[0])
+            self._finder.learn(found, hog[0])
             box, score = hog[0], _confidence(hog[1])
         else:
             box, score = found.box, found.score

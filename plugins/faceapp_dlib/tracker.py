@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .blazeface import BlazeFace, Face, missing
+from .blazeface import BlazeFace, Face, iou_with, missing
 
 TO_HOG = (-0.035, -0.075, 1.066)
 """HOG box centre offset (x, y) and side, in BlazeFace box widths from the BlazeFace box centre:
@@ -97,11 +97,8 @@ def relation(face_box: tuple[float, ...], hog_box: tuple[float, ...]) -> np.ndar
 
 
 def iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
-    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = ix * iy
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
+    """Intersection over union of two ``(x0, y0, x1, y1)`` boxes (BlazeFace's suppression's measure)."""
+    return float(iou_with(np.asarray(a, dtype=float), np.asarray([b], dtype=float))[0])
 
 
 def crop_around(box: tuple[float, float, float, float], side: float, width: int, height: int
@@ -146,17 +143,24 @@ class FaceFinder:
     def __init__(self, model: str = "short", min_score: float | None = None,
                  fallback: str | None = ACQUIRE_FALLBACK):
         self.detector = BlazeFace(model, min_score)
-        self.fallback = (BlazeFace(fallback) if fallback and fallback != model and not missing(fallback)
-                         else None)
+        self._fallback_kind = fallback if fallback and fallback != model and not missing(fallback) else None
+        self._fallback: BlazeFace | None = None
         self._seen: list[np.ndarray] = []
         self.rel = np.array(TO_HOG)
         """The BlazeFace-to-HOG relation in use (:data:`TO_HOG` until :meth:`learn` is called)."""
 
-    def learn(self, found: Found, hog_box: tuple[float, float, float, float]) -> Found:
-        """Take in HOG's box for the face of ``found``; ``found`` with the box by the updated relation."""
+    def learn(self, found: Found, hog_box: tuple[float, float, float, float]) -> None:
+        """Take in HOG's box for the face of ``found`` (the relation the next HOG-like boxes use)."""
         self._seen = (self._seen + [relation(found.face_box, hog_box)])[-CALIBRATION_FRAMES:]
         self.rel = np.median(np.array(self._seen), axis=0)
-        return Found(hog_like_box(found.face_box, self.rel), found.score, found.keypoints, found.face_box)
+
+    @property
+    def fallback(self) -> BlazeFace | None:
+        """The whole-frame search's second model, loaded when first needed (about 10 ms, and most
+        sessions never need it: the operator's face is near the camera)."""
+        if self._fallback is None and self._fallback_kind is not None:
+            self._fallback = BlazeFace(self._fallback_kind)
+        return self._fallback
 
     def _found(self, face: Face, dx: float = 0.0, dy: float = 0.0) -> Found:
         fb = (face.box[0] + dx, face.box[1] + dy, face.box[2] + dx, face.box[3] + dy)
