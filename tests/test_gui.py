@@ -48,7 +48,7 @@ def test_slider_drag_sends_newest_value_within_rate_limit(qtbot):
     qtbot.waitUntil(lambda: transport.writes == 1, timeout=3000)   # the pose sent on connecting
     rate = 1.0 / transport.min_interval            # 30 poses/s from the alab head file
     row = w.actuators.rows["jaw_down"]
-    writes0, t0 = transport.writes, time.monotonic()
+    writes0, requests0, t0 = transport.writes, transport.requests, time.monotonic()
     steps = iter(range(0, 256, 6))
 
     def drag():                                    # like a mouse drag: a new value every 4 ms
@@ -65,8 +65,11 @@ def test_slider_drag_sends_newest_value_within_rate_limit(qtbot):
                     and sent(w, "jaw_down") == 255.0, timeout=5000)
     elapsed = time.monotonic() - t0
     writes = transport.writes - writes0
-    assert transport.requests > writes + 20        # most slider moves were coalesced ...
-    assert 2 <= writes <= elapsed * rate + 2       # ... and the rate limit held
+    requests = transport.requests - requests0
+    # the drag asked for many sends and the writes kept to the rate limit, so moves were coalesced
+    # (how many depends on how fast the drag ran: a stalled machine drags slower, not the head faster)
+    assert requests >= 20 and writes < requests
+    assert 2 <= writes <= elapsed * rate + 2
     assert w.actuators.rows["jaw_down"].spin.value() == 255
 
 

@@ -25,7 +25,8 @@ from faceapp.plugins import registries  # noqa: E402
 from helpers import LoopGaps  # noqa: E402
 from synthetic_dataset import write_synthetic_dataset  # noqa: E402
 
-COMPUTE_TIMEOUT_MS = 120_000
+COMPUTE_TIMEOUT_MS = 300_000
+"""A wait, not a bound: a few seconds on an idle machine, over 120 s seen on CI's shared cores."""
 
 
 @pytest.fixture(scope="module")

@@ -12,8 +12,8 @@ Steps:
 2. Crop rows ``CROP_ROWS`` and columns ``CROP_COLS`` (head, hair and collar; 4:3 like the camera)
    and scale it to the render size (640x480, bicubic, exactly as :mod:`faceapp_head_sim.face` does).
 3. Fit the 68 landmarks of the smiling photo: ``dlib.get_frontal_face_detector()`` (one upsampling)
-   and ``dlib.shape_predictor(face_recognition_models.pose_predictor_model_location())``, the 68-point
-   iBUG model.
+   and ``dlib.shape_predictor`` with the 68-point iBUG model of ``face_recognition_models`` (found by
+   :func:`faceapp_dlib.extractor.predictor_path`).
 4. Make it neutral (:func:`faceapp_head_sim.neutralize.neutralize`): the photo smiles with its
    teeth showing, the simulator's rest pose must not, so the lips are closed over the teeth, the
    mouth corners lowered and narrowed, the cheeks and the smile's creases relaxed.
@@ -44,11 +44,11 @@ INNER_LIPS = (60, 61, 62, 63, 64, 65, 66, 67)
 
 def _fit(bgr: np.ndarray):
     import dlib
-    import face_recognition_models
+    from faceapp_dlib.extractor import predictor_path
 
     rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
     detector = dlib.get_frontal_face_detector()
-    predictor = dlib.shape_predictor(face_recognition_models.pose_predictor_model_location())
+    predictor = dlib.shape_predictor(str(predictor_path()))
     rects = detector(rgb, 1)
     if len(rects) != 1:
         raise SystemExit(f"expected one face, dlib found {len(rects)}")
@@ -87,9 +87,10 @@ def main() -> None:
         "crop_cols": list(CROP_COLS),
         "neutralized": "faceapp_head_sim.neutralize: lips closed over the teeth, mouth corners and "
                        "cheeks relaxed",
-        "method": "dlib.get_frontal_face_detector (upsample 1) + shape_predictor("
-                  "face_recognition_models.pose_predictor_model_location()) on face.png scaled "
-                  "bicubically to frame_size; inner lips 60-67 put on the closed lips' meet line",
+        "method": "dlib.get_frontal_face_detector (upsample 1) + shape_predictor(the 68-point "
+                  "model of face_recognition_models, found by faceapp_dlib.extractor."
+                  "predictor_path()) on face.png scaled bicubically to frame_size; inner lips 60-67 "
+                  "put on the closed lips' meet line",
         "dlib_face_box": [r.left(), r.top(), r.width(), r.height()],
         "landmarks": lm.tolist(),
         "meet_line": np.round(meet, 2).tolist(),
