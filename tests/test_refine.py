@@ -139,3 +139,39 @@ def test_refine_needs_full_intensity():
     with pytest.raises(UserError, match="intensity"):
         check_refine(3, intensity=0.5)
     assert check_refine(0, intensity=0.5) == 0
+
+
+def test_probe_round_looks_the_other_way(rig):
+    """Once the model's steps stop helping, each learned actuator is probed, and the other way when
+    the first way does not help (a compass search): a better pose only below the best one, along
+    one actuator, is found and kept.  Probing one way only, it was missed."""
+    from faceapp.live.refine import Goal, _probe_round
+
+    head, transport, solver = rig
+    goal = Goal(load_table(include_user=False).resolve("happy"), solver)
+    fw = solver.forward
+    acts = list(fw.actuators)
+    j = acts.index("mouth_corner_up")
+    u_best = np.full(len(acts), 0.5)
+    best_pose = {a.name: float(a.neutral) for a in head.actuators}
+    best_pose.update({a: float(v) for a, v in zip(acts, fw.lo + u_best * (fw.hi - fw.lo))})
+    aus = [solver.data.aus[c] for c in solver.cols]
+    far = {a: float(lo) for a, lo in zip(aus, solver.lo)}                 # every moved AU at rest
+    near = {a: float(lo + span * g) for a, lo, span, g in zip(aus, solver.lo, solver.span, goal.goal)}
+    shown_poses = []
+
+    def shoot(values):
+        u = fw.scale(np.array([values[a] for a in acts]))
+        shown_poses.append(u)
+        others_still = np.abs(np.delete(u - u_best, j)).max() < 1e-3
+        return dict(near if others_still and -0.1 < u[j] - 0.5 < -0.01 else far)
+
+    best_dist = goal.distance(far)[0]
+    shown = np.array([far[a] for a in aus])
+    pose, change, dist, _, better = _probe_round(goal, solver, head, best_pose, u_best, shown,
+                                                 np.zeros(len(aus)), best_dist, 0.25, shoot)
+    assert better and dist < best_dist - 0.1
+    assert pose["mouth_corner_up"] < best_pose["mouth_corner_up"]
+    assert change == near
+    for a in head.actuators:                           # every probe within the actuator's range
+        assert a.min <= pose[a.name] <= a.max

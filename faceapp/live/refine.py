@@ -29,8 +29,9 @@ One round (after round 0, the computed pose as it is):
    model's gradient along that step is corrected by what the face did (Broyden's rank-one update)
    and a step in a smaller box (:data:`BACKTRACK`: a half, then a quarter) is solved and
    shown; when none of those helps, the face's own gradient is measured (each learned actuator
-   moved by :data:`PROBE` in turn, each probe shown) and a step on it is shown; a probe or that
-   step that lowers the distance is the round's pose.  A round none of whose poses helps keeps
+   moved by :data:`PROBE`, or by the shrunk trust box, in turn, and the other way when that does
+   not help, each probe shown) and a step on it is shown; a probe or that step that lowers the
+   distance is the round's pose.  A round none of whose poses helps keeps
    the best pose and shrinks the trust box.
 
 So the kept pose's distance never rises, and falls in every round one of whose tries helps.
@@ -231,36 +232,50 @@ def _pose_at(u: np.ndarray, base: Mapping[str, float], fw: Any, head: Head) -> d
 def _probe_round(goal: Goal, solver: Any, head: Head, best_pose: dict[str, float], u_best: np.ndarray,
                  shown: np.ndarray, bias: np.ndarray, best_dist: float, radius: float, shoot: Shoot):
     """When the model's steps did not help: measure the face's own gradient, one learned actuator
-    moved by :data:`PROBE` at a time (each probe a pose shown through the safety stage), and step on
-    that; a probe that already lowers the distance is a candidate too.  Returns
+    moved at a time (each probe a pose shown through the safety stage), and step on that.  A probe
+    moves by :data:`PROBE`, or by the round's trust box when that has shrunk below it; one that does
+    not lower the distance is followed by the probe the other way, so a better pose one probe away
+    along any actuator is found (a compass search, which a measured, quantised distance needs once
+    the model's steps stop helping), and the gradient is then the central difference.  Returns
     ``(pose, change, distance, others, better)`` of the best candidate."""
     fw = solver.forward
     data = solver.data
     n = len(fw.actuators)
+    size = min(PROBE, radius)
     measured = np.zeros((len(solver.cols), n))
     model = np.zeros_like(measured)
     f0 = fw.predict_scaled(u_best)[0][solver.cols]
     best: tuple | None = None
     last: tuple | None = None
     for j in range(n):
-        h = PROBE if u_best[j] + PROBE <= 1.0 else -PROBE
-        u = u_best.copy()
-        u[j] = np.clip(u[j] + h, 0.0, 1.0)
-        cand = _pose_at(u, best_pose, fw, head)
-        h = float(fw.scale(np.array([cand[a] for a in fw.actuators]))[j] - u_best[j])
-        if abs(h) < 1e-6:
+        first = 1.0 if u_best[j] + size <= 1.0 else -1.0
+        seen: list[tuple[float, np.ndarray]] = []
+        for sign in (first, -first):
+            u = u_best.copy()
+            u[j] = np.clip(u[j] + sign * size, 0.0, 1.0)
+            cand = _pose_at(u, best_pose, fw, head)
+            h = float(fw.scale(np.array([cand[a] for a in fw.actuators]))[j] - u_best[j])
+            if abs(h) < 1e-6:
+                continue
+            change = shoot(cand)
+            if change is None:
+                continue
+            dist, others = goal.distance(change)
+            last = (cand, change, dist, others, False)
+            seen.append((h, np.array([change.get(a, 0.0) for a in data.aus])[solver.cols]))
+            if dist is not None and dist < best_dist - 1e-6:
+                if best is None or dist < best[2]:
+                    best = (cand, change, dist, others, True)
+                break                     # this direction helps: no need to look the other way
+        if not seen:
             continue
-        change = shoot(cand)
-        if change is None:
-            continue
-        dist, others = goal.distance(change)
-        last = (cand, change, dist, others, False)
-        measured[:, j] = (np.array([change.get(a, 0.0) for a in data.aus])[solver.cols] - shown) / h
-        du = np.zeros(n)
-        du[j] = h
-        model[:, j] = (fw.predict_scaled(u_best + du)[0][solver.cols] - f0) / h
-        if dist is not None and dist < best_dist - 1e-6 and (best is None or dist < best[2]):
-            best = (cand, change, dist, others, True)
+        # the face's and the model's slope along actuator j, from the same points
+        (h1, g1), (h2, g2) = seen if len(seen) == 2 else (seen[0], (0.0, shown))
+        e = np.eye(n)[j]
+        m1 = fw.predict_scaled(u_best + h1 * e)[0][solver.cols]
+        m2 = fw.predict_scaled(u_best + h2 * e)[0][solver.cols] if h2 else f0
+        measured[:, j] = (g1 - g2) / (h1 - h2)
+        model[:, j] = (m1 - m2) / (h1 - h2)
     # the step on the measured gradient: the model plus bias, its slope replaced by the face's
     u = goal.step(u_best, bias, radius, measured - model)
     cand = _pose_at(u, best_pose, fw, head)
