@@ -25,8 +25,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from faceapp.features.facemodel import inter_ocular
 from faceapp.hardware.camera import Frame
+from faceapp_dlib.accuracy import landmark_error, pose_frames
 from faceapp_dlib.blazeface import BlazeFace
 from faceapp_dlib.extractor import Dlib68Extractor, models, to_gray
 
@@ -60,8 +60,6 @@ def shrink(img: np.ndarray, scale: float) -> np.ndarray:
 def sim_frames(n: int, seed: int = 0) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """``n`` frames of the simulated head at random poses (faceapp_dlib.accuracy's protocol) and
     their true 68 landmarks."""
-    from faceapp_dlib.accuracy import pose_frames
-
     frames = list(pose_frames(n, seed))
     return [f.image for f in frames], [np.asarray(f.truth.landmarks_2d, dtype=float) for f in frames]
 
@@ -115,16 +113,14 @@ def run_detector(frames: list[np.ndarray], name: str) -> tuple[int, list[float],
 
 
 def agreement(obs: list, ref: list) -> float:
-    errs = [np.linalg.norm(a.landmarks_2d - b.landmarks_2d, axis=1).mean() / inter_ocular(b.landmarks_2d)
-            for a, b in zip(obs, ref) if a.success and b.success]
+    errs = [landmark_error(a.landmarks_2d, b.landmarks_2d) for a, b in zip(obs, ref) if a.success and b.success]
     return float(np.median(errs)) if errs else float("nan")
 
 
 def truth_error(obs: list, truth: list[np.ndarray]) -> float:
     """Mean over the frames with a face of the mean 68-point error / true inter-ocular distance (the
     figure ``python -m faceapp_dlib.accuracy`` calls mean_error_iod)."""
-    errs = [np.linalg.norm(o.landmarks_2d - t, axis=1).mean() / inter_ocular(t)
-            for o, t in zip(obs, truth) if o.success]
+    errs = [landmark_error(o.landmarks_2d, t) for o, t in zip(obs, truth) if o.success]
     return float(np.mean(errs)) if errs else float("nan")
 
 

@@ -299,13 +299,14 @@ neutral = 100
 """
 
 
-
 _REFERENCE_TICKER = (
     "import sys, time\n"
     "with open(sys.argv[1], 'w', buffering=1) as f:\n"
     "    while True:\n"
     "        f.write(f'{time.perf_counter()}\\n')\n"
     "        time.sleep(0.01)\n")
+STALL_S = 0.03
+"""A gap of the reference ticker's 10 ms sleep beyond this was the machine stalling it."""
 
 
 class LoopGaps:
@@ -356,11 +357,14 @@ class LoopGaps:
         """The bare gaps (s) between the GUI thread's ticks."""
         return [b - a for a, b in zip(self.ticks, self.ticks[1:])]
 
+    def stalls(self) -> list[tuple[float, float]]:
+        """The stretches (start, end) when the reference process did not tick (:data:`STALL_S`)."""
+        return [(a, b) for a, b in zip(self.reference, self.reference[1:]) if b - a > STALL_S]
+
     def blocked(self) -> list[float]:
         """Each gap less the time within it when the reference process did not tick either
-        (its gaps beyond 30 ms: a sleep of 10 ms that took longer than that was a stall)."""
-        ref = np.asarray(self.reference)
-        stalls = [(a, b) for a, b in zip(ref, ref[1:]) if b - a > 0.03]
+        (:meth:`stalls`)."""
+        stalls = self.stalls()
         out = []
         for a, b in zip(self.ticks, self.ticks[1:]):
             stalled = sum(max(0.0, min(b, s1) - max(a, s0)) for s0, s1 in stalls)
@@ -370,4 +374,4 @@ class LoopGaps:
     def report(self) -> str:
         g, blk = self.gaps(), self.blocked()
         return (f"{len(g)} gaps, max {max(g) * 1000:.0f} ms, of it the GUI's {max(blk) * 1000:.0f} ms "
-                f"(reference stalls {sum(1 for a, b in zip(self.reference, self.reference[1:]) if b - a > 0.03)})")
+                f"(reference stalls {len(self.stalls())})")

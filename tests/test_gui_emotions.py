@@ -9,7 +9,6 @@ every write of the transport is logged to check the safety stage's speed limit.
 """
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 

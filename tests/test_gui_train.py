@@ -2,7 +2,6 @@
 and one configuration is trained and saved; the results come back when the dataset is reopened."""
 from __future__ import annotations
 
-
 import pytest
 
 pytest.importorskip("PySide6")

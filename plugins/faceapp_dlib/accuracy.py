@@ -63,6 +63,13 @@ def random_poses(head, n: int, seed: int) -> np.ndarray:
     return poses
 
 
+def landmark_error(landmarks: np.ndarray, reference: np.ndarray) -> float:
+    """Mean distance of the 68 points from ``reference``'s, in ``reference``'s inter-ocular
+    distances (36-45): the protocol's per-frame error."""
+    ref = np.asarray(reference, dtype=float)
+    return float(np.linalg.norm(np.asarray(landmarks, dtype=float) - ref, axis=1).mean() / inter_ocular(ref))
+
+
 def pose_frames(poses: int = 200, seed: int = 0, reg: Registries | None = None) -> Iterator[Frame]:
     """The protocol's frames (see the module docstring): one settled frame per random pose, with its
     ground truth."""
@@ -96,9 +103,7 @@ def measure(poses: int = 200, seed: int = 0, reg: Registries | None = None,
             if not obs.success:
                 continue
             detected += 1
-            ref = np.asarray(frame.truth.landmarks_2d, dtype=float)
-            err = np.linalg.norm(obs.landmarks_2d - ref, axis=1).mean() / float(inter_ocular(ref))
-            errors.append(float(err))
+            errors.append(landmark_error(obs.landmarks_2d, frame.truth.landmarks_2d))
     finally:
         ex.close()
     e = np.array(errors) if errors else np.array([np.nan])

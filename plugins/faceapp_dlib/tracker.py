@@ -77,7 +77,6 @@ CALIBRATION_FRAMES = 15
 """How many HOG confirmations the learnt BlazeFace-to-HOG relation is the median of."""
 
 
-
 def hog_like_box(box: tuple[float, float, float, float], rel=TO_HOG) -> tuple[float, float, float, float]:
     """The square box dlib's HOG detector would give for a BlazeFace box, by the relation ``rel``
     (centre offset x, y and side, in BlazeFace box widths; :data:`TO_HOG` by default)."""
