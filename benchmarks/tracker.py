@@ -1,5 +1,6 @@
 """The face tracker on a real clip: detection rate and time per frame, dlib68 with BlazeFace against
-dlib68 with HOG (today's), and the detectors alone; medians over ``--runs`` interleaved runs.
+dlib68 with HOG (today's), the ``landmarker`` extractor (MediaPipe's face mesh + blendshapes, which
+gives no 68 points) and the detectors alone; medians over ``--runs`` interleaved runs.
 ``--sim N``: the same on N random poses of the simulated head instead (the protocol of
 ``python -m faceapp_dlib.accuracy``, seed 0), with the landmark error against the rendered truth.
 
@@ -29,6 +30,7 @@ from faceapp.hardware.camera import Frame
 from faceapp_dlib.accuracy import landmark_error, pose_frames
 from faceapp_dlib.blazeface import BlazeFace
 from faceapp_dlib.extractor import Dlib68Extractor, models, to_gray
+from faceapp_landmarker.extractor import LandmarkerExtractor
 
 VIDEO = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "video" / "pexels_woman_expressions.mp4"
 
@@ -69,14 +71,29 @@ VARIANTS = {
     "dlib68 detector=blazeface (new default)": {"detector": "blazeface"},
     "dlib68 detector=blazeface verify_every=1 (BlazeFace on every frame)": {"detector": "blazeface",
                                                                              "verify_every": 1},
+    "landmarker (blendshapes; no 68 points)": {"extractor": "landmarker"},
 }
+
+
+def make_extractor(options: dict) -> tuple[object, bool]:
+    """The variant's extractor and whether it reads grey frames (dlib68) or colour (landmarker)."""
+    options = dict(options)
+    if options.pop("extractor", "dlib68") == "landmarker":
+        return LandmarkerExtractor(**options), False
+    return Dlib68Extractor(**options), True
+
+
+def stats_of(ex: object) -> dict:
+    if isinstance(ex, LandmarkerExtractor):
+        return {"whole-frame searches": ex.searches}
+    return dict(ex.stats)
 
 
 def run_extractors(frames: list[np.ndarray], variants: dict[str, dict]) -> dict[str, tuple]:
     """Each dlib68 variant over the frames as a camera gives them (grey, as extraction decodes them),
     interleaved frame by frame in a rotating order, so that a change in the machine's load falls on
     all of them alike: per variant, its observations, wall ms and CPU ms per frame, and its stats."""
-    exs = {name: Dlib68Extractor(**options) for name, options in variants.items()}
+    exs = {name: make_extractor(options) for name, options in variants.items()}
     out = {name: ([], [], []) for name in variants}
     names = list(variants)
     for i, f in enumerate(frames):
@@ -84,12 +101,13 @@ def run_extractors(frames: list[np.ndarray], variants: dict[str, dict]) -> dict[
         for k in range(len(names)):
             name = names[(i + k) % len(names)]
             obs, wall, cpu = out[name]
+            ex, grey = exs[name]
             t0, c0 = time.perf_counter(), time.thread_time()
-            o = exs[name].extract(Frame(g, t=i / 24.0, index=i))
+            o = ex.extract(Frame(g if grey else f, t=i / 24.0, index=i))
             cpu.append((time.thread_time() - c0) * 1000.0)
             wall.append((time.perf_counter() - t0) * 1000.0)
             obs.append(o)
-    return {name: (*out[name], dict(exs[name].stats)) for name in variants}
+    return {name: (*out[name], stats_of(exs[name][0])) for name in variants}
 
 
 def run_detector(frames: list[np.ndarray], name: str) -> tuple[int, list[float], list[float]]:
@@ -112,15 +130,19 @@ def run_detector(frames: list[np.ndarray], name: str) -> tuple[int, list[float],
     return hits, wall, cpu
 
 
+def has_points(o) -> bool:
+    return bool(o.success and np.isfinite(o.landmarks_2d).all())
+
+
 def agreement(obs: list, ref: list) -> float:
-    errs = [landmark_error(a.landmarks_2d, b.landmarks_2d) for a, b in zip(obs, ref) if a.success and b.success]
+    errs = [landmark_error(a.landmarks_2d, b.landmarks_2d) for a, b in zip(obs, ref) if has_points(a) and has_points(b)]
     return float(np.median(errs)) if errs else float("nan")
 
 
 def truth_error(obs: list, truth: list[np.ndarray]) -> float:
     """Mean over the frames with a face of the mean 68-point error / true inter-ocular distance (the
     figure ``python -m faceapp_dlib.accuracy`` calls mean_error_iod)."""
-    errs = [landmark_error(o.landmarks_2d, t) for o, t in zip(obs, truth) if o.success]
+    errs = [landmark_error(o.landmarks_2d, t) for o, t in zip(obs, truth) if has_points(o)]
     return float(np.mean(errs)) if errs else float("nan")
 
 
@@ -179,8 +201,9 @@ def main(argv: list[str] | None = None) -> int:
           + (" error vs truth (/IOD) |" if truth is not None else ""))
     print("|---|---|---|---|---|" + ("---|" if truth is not None else ""))
     for name, r in rows.items():
-        agree = f"{100 * statistics.median(r['agree']):.2f} %" if r["agree"] else ""
-        err = (f" {100 * statistics.median(r['truth']):.2f} % |" if r["truth"] else " |") if truth is not None else ""
+        agree = f"{100 * statistics.median(r['agree']):.2f} %" if r["agree"] and np.isfinite(r["agree"]).all() else ""
+        err = (f" {100 * statistics.median(r['truth']):.2f} % |" if r["truth"] and np.isfinite(r["truth"]).all()
+               else " |") if truth is not None else ""
         print(f"| {name} | {100 * statistics.median(r['rate']):.1f} % | {statistics.median(r['wall']):.2f} | "
               f"{statistics.median(r['cpu']):.2f} | {agree} |{err}")
     for name, r in rows.items():

@@ -114,6 +114,20 @@ def test_camera_view_shows_the_simulated_camera_with_68_landmarks(qtbot):
     qtbot.waitUntil(lambda: view.frames_shown >= shown + 10, timeout=5000)     # it is live
 
 
+def test_landmarker_frames_draw_their_face_box_and_no_dots(qtbot):
+    """The landmarker gives blendshapes and a face box, no 68 points: the view draws the box only."""
+    w = sim_window(qtbot)
+    view = w.camera.view
+    w.camera.extractor.setCurrentText("landmarker")
+    qtbot.waitUntil(lambda: view.last_observation is not None and view.last_observation.has_blendshapes,
+                    timeout=20000)
+    obs = view.last_observation
+    assert obs.success and not np.isfinite(obs.landmarks_2d).any()
+    assert view.overlay.shows("box") and not view.overlay.shows("landmarks") and not view.overlay.shows("pose")
+    qtbot.waitUntil(lambda: overlay_pixels(view, BOX_COLOR) > 200, timeout=3000)
+    assert overlay_pixels(view, DOT_COLOR) < 10
+
+
 def test_slider_moves_the_simulated_face_on_camera(qtbot):
     w = sim_window(qtbot)
 

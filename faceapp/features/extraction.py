@@ -127,6 +127,10 @@ def extractor_kind(name: str, reg: Registries | None = None) -> ExtractorKind:
     """The registered extractor, refused with its own message when it cannot run here."""
     reg = reg or registries()
     kind = reg.extractors.get(name)
+    if not kind.feature_file:
+        raise UserError(f"extractor {name!r} gives ARKit blendshapes only, which a feature file does not hold: "
+                        f"it is for mirror mode (`faceapp mirror --extractor {name}`) and the live camera; "
+                        "extract with dlib68 or openface")
     msg = kind.available()
     if msg:
         raise UserError(f"extractor {name!r} is not available: {msg}")

@@ -49,3 +49,7 @@ class ExtractorKind:
     reads_truth: bool = False
     """It reads the simulator's ground truth carried by the frame, not the pixels: it sees a face
     only in frames from a source that :attr:`~faceapp.hardware.camera.FrameSource.carries_truth`."""
+    feature_file: bool = True
+    """Its observations fit a feature file (pose, landmarks, AUs: OpenFace's columns).  False for one
+    that gives ARKit blendshapes only (``landmarker``): it serves mirror mode and the live camera,
+    and dataset or file extraction refuses it."""

@@ -62,7 +62,8 @@ class CameraPanel(QWidget):
     """Source and extractor pickers, the view, overlay toggles and the fps readout."""
 
     frame_with_landmarks_shown = Signal()
-    """Emitted once per start, when the first frame with 68 landmarks has been drawn."""
+    """Emitted once per start, when the first frame with a face has been drawn (its 68 landmarks, or
+    its box alone for an extractor that gives no landmarks)."""
 
     def __init__(self, session: Session, parent: QWidget | None = None):
         super().__init__(parent)
@@ -269,8 +270,9 @@ class CameraPanel(QWidget):
 
     # -- internals -----------------------------------------------------------------------------
     def _display(self) -> None:
+        # a face drawn: its landmarks, or only its box for an extractor without 68 points (landmarker)
         if self.view.show_latest(self.worker.latest()) and not self._announced \
-                and self.view.landmark_frames_shown > 0:
+                and (self.view.landmark_frames_shown > 0 or self.view.overlay.shows("box")):
             self._announced = True
             self.frame_with_landmarks_shown.emit()
 

@@ -71,16 +71,17 @@ class FaceOverlay(QGraphicsItem):
 
     # -- data -------------------------------------------------------------------------------------
     def show_face(self, obs: Observation | None) -> None:
-        """Draw ``obs``'s face (nothing when it has none)."""
-        ok = obs is not None and obs.success and np.isfinite(obs.landmarks_2d).all()
-        if ok:
+        """Draw ``obs``'s face (nothing when it has none; only its box when it has no 68 points, as
+        the ``landmarker`` extractor's blendshape frames)."""
+        seen = obs is not None and obs.success
+        self.landmarks = self.box = self.axes = None
+        if seen and obs.face_box is not None:
+            self.box = box_polyline(obs.face_box)
+        if seen and np.isfinite(obs.landmarks_2d).all():
             pts = np.asarray(obs.landmarks_2d, dtype=float)
             self.landmarks = pts
-            self.box = box_polyline(obs.face_box) if obs.face_box is not None else None
             size = obs.face_box[2] if obs.face_box is not None else float(np.ptp(pts[:, 0]))
             self.axes = pose_axes(obs.pose_r, pts[NOSE_TIP], 0.45 * size)
-        else:
-            self.landmarks = self.box = self.axes = None
         self.update()
 
     def set_part(self, name: str, on: bool) -> None:
@@ -98,9 +99,11 @@ class FaceOverlay(QGraphicsItem):
     def shows(self, name: str) -> bool:
         """Whether part ``name`` is drawn now (a face is there, the part is switched on, and for
         the box and axes the face has one)."""
-        if self.landmarks is None or not self.visible[name]:
+        if not self.visible[name]:
             return False
-        return {"box": self.box is not None, "pose": self.axes is not None}.get(name, True)
+        if name == "box":
+            return self.box is not None
+        return self.landmarks is not None and (name != "pose" or self.axes is not None)
 
     def contour_lines(self) -> list[np.ndarray]:
         """The contour polylines drawn now (empty when not shown)."""
@@ -111,7 +114,7 @@ class FaceOverlay(QGraphicsItem):
         return self._rect
 
     def paint(self, painter: QPainter, option=None, widget=None) -> None:
-        if self.landmarks is None:
+        if self.landmarks is None and self.box is None:
             return
         if self.shows("contours"):
             painter.setPen(self._contour_pen)

@@ -92,7 +92,8 @@ class TrainPage(TrainJobs, QWidget):
         # features
         self.extractor = QComboBox()
         for k in reg.extractors:
-            self.extractor.addItem(k.name, k.name)
+            if k.feature_file:          # a blendshape-only extractor has no feature file to write
+                self.extractor.addItem(k.name, k.name)
         self.extract_button = QPushButton("Extract")
         self.extract_button.setToolTip("extract features of every frame with this extractor (resumes a partial file)")
         self.features_from = QComboBox()

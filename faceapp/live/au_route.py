@@ -276,9 +276,19 @@ class AuRoute:
                 "ranges": self.range.state(self.aus)}
 
 
+def signal_source(source: Any, extractor: Any = None) -> Any:
+    """Whose ``groups`` say what a session's faces carry: the source's when it has them (a file, a
+    sender), else the extractor's when it declares them (``landmarker``: blendshapes from pixels),
+    else the source's (camera frames: the extractor gives landmarks and AUs)."""
+    if getattr(source, "groups", None) is None and getattr(extractor, "groups", None) is not None:
+        return extractor
+    return source
+
+
 def source_signals(source: Any) -> set[str]:
     """What a source gives: ``blendshapes``, ``aus``, ``landmarks`` (3D landmarks and pose).  A source
-    without ``groups`` gives camera frames, which the extractor turns into landmarks and AUs."""
+    without ``groups`` gives camera frames, which the extractor turns into landmarks and AUs (an
+    extractor that declares ``groups`` is asked instead: :func:`signal_source`)."""
     groups = getattr(source, "groups", None)
     if groups is None:
         return {"landmarks", "aus"}

@@ -56,7 +56,7 @@ from faceapp.hardware.head import Head
 from faceapp.hardware.transport import Transport
 from faceapp.learn.modelfile import Model
 from faceapp.live.alignment import Alignment, Context, NeutralFace, face_problem
-from faceapp.live.au_route import AuRoute, make_route
+from faceapp.live.au_route import AuRoute, make_route, signal_source
 from faceapp.live.feed import PREPARED, Feed
 from faceapp.live.mirror_files import STAGES, MirrorFiles
 from faceapp.live.mirror_settings import MirrorSettings
@@ -142,7 +142,7 @@ class MirrorLoop:
         self._neck_idx = np.array([head.index(n.actuator) for n in self.neck], dtype=np.int64)
         self.alignment = Alignment(settings.alignment)
         # the route (faceapp.live.au_route): None is the geometric route (alignment + the model's features)
-        self.route: AuRoute | None = make_route(settings.route, model, source,
+        self.route: AuRoute | None = make_route(settings.route, model, signal_source(source, extractor),
                                                 tuple(getattr(model._kind, "groups", ())))  # noqa: SLF001
         if self.route is not None and self.neck:
             raise UserError("--neck needs the geometric route (the neck follows the head pose against the "
