@@ -209,3 +209,16 @@ def test_a_live_link_face_csv_shows_bars_and_no_packet_counters(qtbot, au_model)
     take = read_blendshape_csv(ROM_CSV, limit=row.frame + 1)[row.frame]
     for name in bars.shown:
         assert bars.bar(name) == pytest.approx(min(max(take[BLENDSHAPE_NAMES.index(name)], 0.0), 1.0), abs=1e-6)
+
+
+def test_a_webcam_through_the_landmarker_shows_its_blendshape_bars(qtbot, au_model):
+    """Camera frames through the landmarker extractor: the bars of what it reads, as for an iPhone."""
+    page = open_page(qtbot, au_model, "sim-person", (1280, 720), extractor="landmarker")
+    assert page.start() is not None, page.error
+    qtbot.waitUntil(lambda: page.live.session is not None and page.human.showing_blendshapes, timeout=TIMEOUT_MS)
+    bars = page.human.blendshapes
+    qtbot.waitUntil(lambda: bars.updates > 5 and bars.note.toPlainText() == "", timeout=TIMEOUT_MS)
+    assert 0.0 <= bars.bar(bars.shown[0]) <= 1.0
+    assert not page.packets.isVisible()                  # a camera, not a sender: no packet counters
+    page.stop()
+    qtbot.waitUntil(lambda: not page.running, timeout=TIMEOUT_MS)

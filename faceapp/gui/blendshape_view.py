@@ -155,7 +155,9 @@ class BlendshapeBars(pg.PlotWidget):
 
 
 def gives_blendshapes(source: Any) -> bool:
-    """A source that sends blendshapes and no landmarks (nor a picture to find them in)."""
+    """A source that sends blendshapes and no landmarks (nor a picture to find them in), or an
+    extractor that makes only blendshapes of the pictures (``landmarker``, through
+    :func:`~faceapp.live.au_route.signal_source`): the bars show what drives the head."""
     signals = source_signals(source)
     return "blendshapes" in signals and "landmarks" not in signals
 
