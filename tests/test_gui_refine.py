@@ -31,7 +31,8 @@ class Child:
 
     def refine(self, spec, rounds, *, on_progress=None, stop: threading.Event | None = None):
         self.asked.append((spec, rounds))
-        return dict(self.best), {"distances": [0.3, 0.25, 0.2, 0.18], "best_round": 3, "rounds": []}
+        return dict(self.best), {"distances": [0.3, 0.25, 0.2, 0.18], "best_round": 3, "rounds": [],
+                                 "verified": {"shots": 3, "computed": 0.31, "refined": 0.22, "returned": "refined"}}
 
     def close(self) -> None:
         pass
@@ -78,6 +79,7 @@ def test_refine_sends_the_best_pose_through_the_session(qtbot):
     want = [best[a.name] for a in head.actuators]
     assert np.allclose(np.asarray(w.session.values, float), want)     # the page's command: the best pose
     assert "0.300 → 0.250 → 0.200 → 0.180" in page.shown_label.text()
+    assert "shown again 3× each: computed 0.310, refined 0.220; kept the refined pose" in page.shown_label.text()
     # it reached the transport through the safety stage (ramped: the speed limit held on every write)
     qtbot.waitUntil(lambda: bool(writes) and np.allclose(writes[-1], want, atol=1.0), timeout=10000)
     assert len(writes) > 1

@@ -16,7 +16,7 @@ from faceapp.learn.correlation_stats import analyze_arrays
 from faceapp.learn.forward import AuData, ForwardModel
 from faceapp.live.expression_methods import SolveMethod, reachable
 from faceapp.live.expressions import load_table
-from faceapp.live.refine import check_refine, refine_one
+from faceapp.live.refine import Goal, check_refine, refine_one
 from faceapp.util.errors import UserError
 from faceapp_head_sim import simulated_head
 from faceapp_head_sim.transport import open_sim
@@ -87,7 +87,7 @@ def test_distance_falls_every_round_on_every_reachable_emotion(rig):
     head, transport, solver = rig
     table = load_table(include_user=False)
     shoot = Shoot(head, transport)
-    done = strict = 0
+    done = strict = verified = 0
     for name in EMOTIONS:
         blend = table.resolve(name)
         if not reachable(blend, solver.data):
@@ -102,6 +102,9 @@ def test_distance_falls_every_round_on_every_reachable_emotion(rig):
         assert d[-1] < d[0] - 1e-4, (name, d)                          # and refinement helped
         strict += all(b < a for a, b in zip(d, d[1:]))                 # falls round to round
         assert best == ref.rounds[ref.best].values
+        # fresh readings of the computed and the kept pose after the rounds (here: the true AUs)
+        assert ref.verified is not None and ref.verified["shots"] == 3
+        verified += ref.verified["returned"] == "refined"
         # every candidate was shown, and within every actuator's range (the transport clamps too)
         assert len(shoot.sent) - before >= 4
         for pose in shoot.sent[before:]:
@@ -112,6 +115,7 @@ def test_distance_falls_every_round_on_every_reachable_emotion(rig):
     # some emotions reach the head's optimum within the rounds (disgust's one reachable AU, AU09,
     # only comes through the mouth corners' coupling): there no step lowers the distance further
     assert strict >= 5, (strict, done)
+    assert verified == done                        # and the refined poses read better when shown again
     # every pose reached the simulated muscles through the transport (its safety stage ramps a
     # jump into several commands): the world saw at least one command per pose shown
     assert transport.world.commands >= len(shoot.sent) + 1
@@ -145,7 +149,7 @@ def test_probe_round_looks_the_other_way(rig):
     """Once the model's steps stop helping, each learned actuator is probed, and the other way when
     the first way does not help (a compass search): a better pose only below the best one, along
     one actuator, is found and kept.  Probing one way only, it was missed."""
-    from faceapp.live.refine import Goal, _probe_round
+    from faceapp.live.refine import _probe_round
 
     head, transport, solver = rig
     goal = Goal(load_table(include_user=False).resolve("happy"), solver)
@@ -175,3 +179,34 @@ def test_probe_round_looks_the_other_way(rig):
     assert change == near
     for a in head.actuators:                           # every probe within the actuator's range
         assert a.min <= pose[a.name] <= a.max
+
+
+def test_a_kept_pose_that_reads_worse_when_shown_again_is_not_returned(rig):
+    """The winner's curse: a candidate read once as better than the computed pose is kept by the
+    rounds, but fresh readings after them show it worse; the computed pose is returned."""
+    head, _, solver = rig
+    blend = load_table(include_user=False).resolve("happy")
+    goal = Goal(blend, solver)
+    aus = [solver.data.aus[c] for c in solver.cols]
+
+    def reading(frac: float) -> dict[str, float]:
+        """Every target AU ``frac`` of the way to its goal, the others at rest."""
+        return {a: float(lo + span * g * frac) for a, lo, span, g in zip(aus, solver.lo, solver.span, goal.goal)}
+
+    computed = {a.name: float(a.neutral) for a in head.actuators}
+    computed.update(solver.full_values(blend))
+    calls = {"computed": 0, "other": 0}
+
+    def shoot(values):
+        same = all(abs(values[k] - computed[k]) < 1e-9 for k in computed)
+        key = "computed" if same else "other"
+        calls[key] += 1
+        if key == "computed":
+            return reading(0.5 if calls[key] == 1 else 0.8)     # round 0 mid, later readings good
+        return reading(1.0 if calls[key] == 1 else 0.2)         # one lucky reading, then bad
+
+    best, ref = refine_one(blend, solver, head, computed, 1, shoot, probe=False)
+    assert ref.rounds[1].kept and ref.distances[1] < ref.distances[0]      # the round kept it
+    assert ref.verified["returned"] == "computed" and ref.verified["computed"] < ref.verified["refined"]
+    assert best == computed and ref.best == 0
+    assert ref.to_dict()["verified"]["shots"] == 3

@@ -155,7 +155,7 @@ class EmotionsExpressions:
         d = [x for x in rounds["distances"] if x is not None]
         if d:
             self.shown_label.setText(self.shown_label.text() + "<br>refined: distance to the target AUs per round "
-                                     + " → ".join(f"{x:.3f}" for x in d))
+                                     + " → ".join(f"{x:.3f}" for x in d) + verified_text(rounds.get("verified")))
 
     def _intensity_changed(self, v: int) -> None:
         self.intensity_text.setText(f"{v} %")
@@ -206,3 +206,12 @@ class EmotionsExpressions:
         poses.refresh(select=name)
         self.window.note("info", f"pose {name!r} saved ({e.label}, intensity {self.intensity.value()} %)")
         return name
+
+
+def verified_text(verified: dict[str, Any] | None) -> str:
+    """What the check after the rounds found (:func:`faceapp.live.refine.verify`), in a line."""
+    if not verified or verified.get("computed") is None or verified.get("refined") is None:
+        return ""
+    kept = "the refined pose" if verified["returned"] == "refined" else "the computed pose (the refined one read worse)"
+    return (f"<br>shown again {verified['shots']}× each: computed {verified['computed']:.3f}, "
+            f"refined {verified['refined']:.3f}; kept {kept}")

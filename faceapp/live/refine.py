@@ -35,6 +35,15 @@ One round (after round 0, the computed pose as it is):
    the best pose and shrinks the trust box.
 
 So the kept pose's distance never rises, and falls in every round one of whose tries helps.
+
+**Checked at the end.**  The face a pose shows varies from one showing to the next (the servos'
+backlash and repeatability error: one pose read AU12 1.32-2.29 on the simulated head), so the kept
+pose, the lowest of many single readings, reads better than it is (the winner's curse: on three
+200-pose datasets its reported distance was 0.025-0.033 below fresh readings of it, on average).
+So after the rounds the computed pose and the kept one are shown again :data:`VERIFY_SHOTS` times each,
+interleaved, and compared on the mean distance of those fresh readings (``verified`` in the
+result); when the kept pose does not read better than the computed one, the computed pose is
+returned (refinement does not hand back a pose that the check reads worse than the one it was given).
 """
 from __future__ import annotations
 
@@ -63,6 +72,8 @@ OTHER_WEIGHT = 0.3
 counts fully, another AU risen by as much counts this much (the expression's pattern is both)."""
 RISE_LEVEL = 0.1
 """A non-target AU whose level exceeds this counts as risen in ``others``."""
+VERIFY_SHOTS = 3
+"""Fresh showings of the computed and of the kept pose each, after the rounds (module docstring)."""
 
 
 @dataclass
@@ -88,6 +99,9 @@ class Refinement:
 
     rounds: list[RefineRound] = field(default_factory=list)
     best: int = 0
+    verified: dict[str, Any] | None = None
+    """After the rounds: the mean distance of fresh readings of the computed and of the kept pose,
+    how many each, and which was returned (None when no round kept a pose)."""
 
     @property
     def distances(self) -> list[float | None]:
@@ -101,7 +115,7 @@ class Refinement:
 
     def to_dict(self) -> dict[str, Any]:
         return {"distances": [None if d is None else round(d, 4) for d in self.distances],
-                "best_round": self.best, "rounds": [r.to_dict() for r in self.rounds]}
+                "best_round": self.best, "verified": self.verified, "rounds": [r.to_dict() for r in self.rounds]}
 
 
 class Goal:
@@ -170,10 +184,30 @@ Shoot = Callable[[Mapping[str, float]], "dict[str, float] | None"]
 """Show a pose (every actuator of the head) and return the AU change it shows (None: no face)."""
 
 
+def verify(goal: "Goal", shoot: Shoot, computed: Mapping[str, float], kept: Mapping[str, float],
+           shots: int = VERIFY_SHOTS) -> dict[str, Any]:
+    """Fresh readings of both poses, interleaved (so the head's history falls on both alike), and
+    which of them to return: the kept one only when its mean distance is lower."""
+    got: dict[str, list[float]] = {"computed": [], "refined": []}
+    for _ in range(shots):
+        for name, pose in (("computed", computed), ("refined", kept)):
+            d = goal.distance(shoot(pose))[0]
+            if d is not None:
+                got[name].append(d)
+    means = {k: (float(np.mean(v)) if v else None) for k, v in got.items()}
+    better = means["refined"] is not None and (means["computed"] is None
+                                               or means["refined"] < means["computed"])
+    return {"shots": shots, "computed": None if means["computed"] is None else round(means["computed"], 4),
+            "refined": None if means["refined"] is None else round(means["refined"], 4),
+            "returned": "refined" if better else "computed"}
+
+
 def refine_one(blend: Blend, solver: Any, head: Head, values: Mapping[str, float], rounds: int,
-               shoot: Shoot, step: float = STEP, probe: bool = True) -> tuple[dict[str, float], Refinement]:
+               shoot: Shoot, step: float = STEP, probe: bool = True,
+               verify_shots: int = VERIFY_SHOTS) -> tuple[dict[str, float], Refinement]:
     """Refine one expression's ``values`` (every actuator of ``head``) for ``rounds`` rounds with
-    ``shoot``; returns the best pose and the rounds (round 0: ``values`` as they are)."""
+    ``shoot``; returns the pose to use (the kept one, or the computed one when the check after the
+    rounds reads it better: module docstring) and the rounds (round 0: ``values`` as they are)."""
     data = solver.data
     acts = data.actuators
     fw = solver.forward
@@ -219,6 +253,10 @@ def refine_one(blend: Blend, solver: Any, head: Head, values: Mapping[str, float
                 radius *= t               # a step that had to be shortened: the model is off that far
         else:
             radius *= BACKTRACK[-1]
+    if ref.best != 0 and verify_shots > 0:
+        ref.verified = verify(goal, shoot, pose, best_pose, verify_shots)
+        if ref.verified["returned"] == "computed":
+            best_pose, ref.best = pose, 0
     return best_pose, ref
 
 
