@@ -29,8 +29,8 @@ import numpy as np
 from faceapp.hardware.camera import Frame
 from faceapp_dlib.accuracy import landmark_error, pose_frames
 from faceapp_dlib.blazeface import BlazeFace
-from faceapp_dlib.extractor import Dlib68Extractor, models, to_gray
-from faceapp_landmarker.extractor import LandmarkerExtractor
+from faceapp.plugins import registries
+from faceapp_dlib.extractor import models, to_gray
 
 VIDEO = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "video" / "pexels_woman_expressions.mp4"
 
@@ -75,18 +75,10 @@ VARIANTS = {
 }
 
 
-def make_extractor(options: dict) -> tuple[object, bool]:
-    """The variant's extractor and whether it reads grey frames (dlib68) or colour (landmarker)."""
+def make_extractor(options: dict):
+    """The variant's extractor (``extractor``: its registered name, dlib68 by default)."""
     options = dict(options)
-    if options.pop("extractor", "dlib68") == "landmarker":
-        return LandmarkerExtractor(**options), False
-    return Dlib68Extractor(**options), True
-
-
-def stats_of(ex: object) -> dict:
-    if isinstance(ex, LandmarkerExtractor):
-        return {"whole-frame searches": ex.searches}
-    return dict(ex.stats)
+    return registries().extractors.get(options.pop("extractor", "dlib68")).create(**options)
 
 
 def run_extractors(frames: list[np.ndarray], variants: dict[str, dict]) -> dict[str, tuple]:
@@ -101,13 +93,13 @@ def run_extractors(frames: list[np.ndarray], variants: dict[str, dict]) -> dict[
         for k in range(len(names)):
             name = names[(i + k) % len(names)]
             obs, wall, cpu = out[name]
-            ex, grey = exs[name]
+            ex = exs[name]
             t0, c0 = time.perf_counter(), time.thread_time()
-            o = ex.extract(Frame(g if grey else f, t=i / 24.0, index=i))
+            o = ex.extract(Frame(g if ex.reads_grey else f, t=i / 24.0, index=i))
             cpu.append((time.thread_time() - c0) * 1000.0)
             wall.append((time.perf_counter() - t0) * 1000.0)
             obs.append(o)
-    return {name: (*out[name], stats_of(exs[name][0])) for name in variants}
+    return {name: (*out[name], dict(exs[name].stats)) for name in variants}
 
 
 def run_detector(frames: list[np.ndarray], name: str) -> tuple[int, list[float], list[float]]:
@@ -130,19 +122,15 @@ def run_detector(frames: list[np.ndarray], name: str) -> tuple[int, list[float],
     return hits, wall, cpu
 
 
-def has_points(o) -> bool:
-    return bool(o.success and np.isfinite(o.landmarks_2d).all())
-
-
 def agreement(obs: list, ref: list) -> float:
-    errs = [landmark_error(a.landmarks_2d, b.landmarks_2d) for a, b in zip(obs, ref) if has_points(a) and has_points(b)]
+    errs = [landmark_error(a.landmarks_2d, b.landmarks_2d) for a, b in zip(obs, ref) if a.has_2d and b.has_2d]
     return float(np.median(errs)) if errs else float("nan")
 
 
 def truth_error(obs: list, truth: list[np.ndarray]) -> float:
     """Mean over the frames with a face of the mean 68-point error / true inter-ocular distance (the
     figure ``python -m faceapp_dlib.accuracy`` calls mean_error_iod)."""
-    errs = [landmark_error(o.landmarks_2d, t) for o, t in zip(obs, truth) if has_points(o)]
+    errs = [landmark_error(o.landmarks_2d, t) for o, t in zip(obs, truth) if o.has_2d]
     return float(np.mean(errs)) if errs else float("nan")
 
 

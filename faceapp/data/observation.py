@@ -57,6 +57,11 @@ class Observation:
         return cls(success=False, frame=frame, timestamp=timestamp)
 
     @property
+    def has_2d(self) -> bool:
+        """Whether the frame carries the 68 image landmarks (a blendshape frame has none)."""
+        return bool(self.success and np.isfinite(self.landmarks_2d).all())
+
+    @property
     def has_3d(self) -> bool:
         return bool(self.success and np.isfinite(self.landmarks_3d).all())
 

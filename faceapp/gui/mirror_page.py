@@ -39,7 +39,6 @@ from faceapp.gui.mirror_screenshot import prepare
 from faceapp.gui.mirror_views import BARS_LEGEND, BARS_TIP, ActuatorBars, LatencyPanel, PacketPanel
 from faceapp.gui.worker import Worker
 from faceapp.hardware.rig import open_camera
-from faceapp.live.au_route import signal_source
 from faceapp.plugins import Registries
 from faceapp.util.errors import UserError
 
@@ -247,7 +246,7 @@ class MirrorPage(QWidget):
         if session is None:
             return
         loop = session.loop
-        self.human.opened(signal_source(loop.feed.source, loop.extractor))   # landmarker: its blendshapes
+        self.human.opened(loop.signals_from)          # the landmarker: its blendshapes, as a sender's
         self.packets.setVisible(counts_packets(loop.feed.source))
         learned = list(loop.model.actuators) + [n.actuator for n in loop.neck]
         self.bars.set_head(loop.head, learned)

@@ -77,7 +77,7 @@ class FaceOverlay(QGraphicsItem):
         self.landmarks = self.box = self.axes = None
         if seen and obs.face_box is not None:
             self.box = box_polyline(obs.face_box)
-        if seen and np.isfinite(obs.landmarks_2d).all():
+        if seen and obs.has_2d:
             pts = np.asarray(obs.landmarks_2d, dtype=float)
             self.landmarks = pts
             size = obs.face_box[2] if obs.face_box is not None else float(np.ptp(pts[:, 0]))

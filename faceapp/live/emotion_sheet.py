@@ -21,7 +21,7 @@ def face_box(frame: Any, extractor_kind: Any) -> tuple[int, int, int, int] | Non
         obs = ex.extract(frame)
     finally:
         ex.close()
-    if not obs.success or not np.isfinite(obs.landmarks_2d).all():
+    if not obs.has_2d:
         return None
     h, w = frame.image.shape[:2]
     (x0, y0), (x1, y1) = obs.landmarks_2d.min(axis=0), obs.landmarks_2d.max(axis=0)

@@ -142,7 +142,9 @@ class MirrorLoop:
         self._neck_idx = np.array([head.index(n.actuator) for n in self.neck], dtype=np.int64)
         self.alignment = Alignment(settings.alignment)
         # the route (faceapp.live.au_route): None is the geometric route (alignment + the model's features)
-        self.route: AuRoute | None = make_route(settings.route, model, signal_source(source, extractor),
+        self.signals_from = signal_source(source, extractor)
+        """The source, or the extractor that declares what its faces carry (``landmarker``)."""
+        self.route: AuRoute | None = make_route(settings.route, model, self.signals_from,
                                                 tuple(getattr(model._kind, "groups", ())))  # noqa: SLF001
         if self.route is not None and self.neck:
             raise UserError("--neck needs the geometric route (the neck follows the head pose against the "

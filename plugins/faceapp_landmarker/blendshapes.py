@@ -9,15 +9,14 @@ the way every blendshape source of faceapp decodes its sender.
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 
 from faceapp.data.observation import BLENDSHAPE_NAMES
 from faceapp_cameras.blendshapes import arkit_index
 
-MODELS_DIR = Path(__file__).with_name("models")
+from .mesh import MODELS_DIR, model_missing
+
 BLENDSHAPES_FILE = "face_blendshapes.tflite"
 
 SUBSET: tuple[int, ...] = (
@@ -53,11 +52,11 @@ def _order() -> tuple[np.ndarray, np.ndarray]:
 
 
 _FROM, _TO = _order()
+_SUBSET = np.array(SUBSET)
 
 
 def missing() -> str | None:
-    p = MODELS_DIR / BLENDSHAPES_FILE
-    return None if p.is_file() else f"the blendshape model file {p} is missing (it ships with faceapp)"
+    return model_missing(BLENDSHAPES_FILE, "blendshape")
 
 
 class BlendshapeNet:
@@ -68,7 +67,7 @@ class BlendshapeNet:
 
     def raw(self, points: np.ndarray) -> np.ndarray:
         """The network's 52 outputs (:data:`OUTPUT_NAMES` order) for the 478 mesh points (pixels)."""
-        xy = np.asarray(points, dtype=np.float32)[list(SUBSET), :2]
+        xy = np.asarray(points, dtype=np.float32)[_SUBSET, :2]
         self.net.setInput(np.ascontiguousarray(xy[None]))
         return np.asarray(self.net.forward(), dtype=float).ravel()
 

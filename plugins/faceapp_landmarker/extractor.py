@@ -46,7 +46,7 @@ class LandmarkerExtractor(Extractor):
     prefiltered = False
 
     def __init__(self, *, min_presence: float = MIN_PRESENCE, detector: str = "short",
-                 min_score: float | None = None, **_ignored: Any):
+                 min_score: float | None = None):
         self.finder = FaceFinder(detector, min_score)
         self.mesh = FaceMesh()
         self.shapes = blendshapes.BlendshapeNet()
@@ -54,6 +54,11 @@ class LandmarkerExtractor(Extractor):
         self._roi: Roi | None = None
         self.searches = 0
         """Whole-frame searches so far (the rest of the frames were tracked from the last mesh)."""
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """How the faces were found, as ``dlib68``'s ``stats`` tells it (benchmarks print it)."""
+        return {"whole-frame searches": self.searches}
 
     def _search(self, image: Any) -> Roi | None:
         self.searches += 1

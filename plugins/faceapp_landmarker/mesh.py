@@ -123,10 +123,15 @@ def crop(image: np.ndarray, roi: Roi) -> np.ndarray:
     return np.ascontiguousarray(rgb.transpose(2, 0, 1)[None], dtype=np.float32) / np.float32(255.0)
 
 
+def model_missing(file: str, what: str) -> str | None:
+    """Why the vendored model ``file`` cannot be used (it is absent), or None."""
+    p = MODELS_DIR / file
+    return None if p.is_file() else f"the {what} model file {p} is missing (it ships with faceapp)"
+
+
 def missing() -> str | None:
     """Why the mesh cannot run (its model file is absent), or None."""
-    p = MODELS_DIR / MESH_FILE
-    return None if p.is_file() else f"the face mesh model file {p} is missing (it ships with faceapp)"
+    return model_missing(MESH_FILE, "face mesh")
 
 
 class FaceMesh:
